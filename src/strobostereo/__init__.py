@@ -1,0 +1,11 @@
+"""strobostereo: strobo-stereoscopic on-machine 3D metrology for rotating parts.
+
+The package reads as the pipeline::
+
+    calibration -> strobe (timing) -> devices / twin (acquire) -> stereo (reconstruct)
+    -> wholeview -> texture / form / features (analyse) -> report
+
+Data flows forward through the small typed objects in :mod:`strobostereo.core`.
+"""
+
+__version__ = "0.1.0"

@@ -1,0 +1,1 @@
+"""Stereo calibration: board detection, per-camera then joint solve, outlier views, rectification."""

@@ -1,0 +1,96 @@
+"""Stereo rectification from a :class:`~strobostereo.core.StereoCalibration`.
+
+Maps come from ``cv2.stereoRectify`` + ``cv2.initUndistortRectifyMap`` (float32). Resampling:
+
+* ``"spline"`` — cubic B-spline (``scipy.ndimage.map_coordinates(order=3, prefilter=True)``),
+  the metrology path: ``cv2.remap(INTER_CUBIC)`` quantises positions to 1/32 px and alone adds
+  0.02–0.03 px of disparity error (shared/NOTES.md);
+* ``"linear"`` / ``"cubic"`` — ``cv2.remap``, the fast path.
+
+Toed-in metrology rigs have disparities of thousands of px; by default rectification keeps the
+principal points free (``flags=0``), so ``P2[0, 2] != P1[0, 2]`` and the disparity offset
+``doffs = cx2 - cx1`` must be added back before triangulation (:attr:`Rectification.doffs_px`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from strobostereo.core.camera import StereoCalibration
+from strobostereo.core.errors import InputError
+
+
+@dataclass(frozen=True)
+class Rectification:
+    R1: np.ndarray
+    R2: np.ndarray
+    P1: np.ndarray
+    P2: np.ndarray
+    Q: np.ndarray
+    size: tuple[int, int]
+    map_left: tuple[np.ndarray, np.ndarray]
+    map_right: tuple[np.ndarray, np.ndarray]
+    vertical: bool
+
+    @property
+    def f_px(self) -> float:
+        return float(self.P1[0, 0])
+
+    @property
+    def baseline_mm(self) -> float:
+        """Rectified baseline (positive), from ``P2[0, 3] = -f·B`` (or ``P2[1, 3]`` when vertical)."""
+        k = 1 if self.vertical else 0
+        return float(abs(self.P2[k, 3] / self.P2[k, k]))
+
+    @property
+    def doffs_px(self) -> float:
+        """Principal-point offset between the rectified views, ``c2 - c1`` along the epipolar axis."""
+        k = 1 if self.vertical else 0
+        return float(self.P2[k, 2] - self.P1[k, 2])
+
+    def rectify(self, img: np.ndarray, side: str, method: str = "spline") -> np.ndarray:
+        mx, my = self.map_left if side == "left" else self.map_right
+        return remap(img, mx, my, method)
+
+    def rectify_pair(self, left: np.ndarray, right: np.ndarray, method: str = "spline"):
+        return self.rectify(left, "left", method), self.rectify(right, "right", method)
+
+
+def rectify_stereo(calib: StereoCalibration, alpha: float = -1.0, zero_disparity: bool = False,
+                   new_size: tuple[int, int] | None = None) -> Rectification:
+    """Compute rectifying rotations, projections and float maps (seed §2.2, OpenCV Bouguet)."""
+    size = calib.image_size
+    out_size = tuple(new_size) if new_size else size
+    flags = cv2.CALIB_ZERO_DISPARITY if zero_disparity else 0
+    R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
+        calib.left.camera_matrix, calib.left.dist_coeffs,
+        calib.right.camera_matrix, calib.right.dist_coeffs,
+        size, calib.R, calib.T.reshape(3, 1),  # T must be (3, 1): OpenCV 5 gemm trap
+        flags=flags, alpha=alpha, newImageSize=out_size,
+    )
+    ml = cv2.initUndistortRectifyMap(calib.left.camera_matrix, calib.left.dist_coeffs, R1, P1, out_size, cv2.CV_32FC1)
+    mr = cv2.initUndistortRectifyMap(calib.right.camera_matrix, calib.right.dist_coeffs, R2, P2, out_size, cv2.CV_32FC1)
+    vertical = abs(P2[1, 3]) > abs(P2[0, 3])
+    return Rectification(R1, R2, P1, P2, Q, out_size, ml, mr, bool(vertical))
+
+
+def remap(img: np.ndarray, map_x: np.ndarray, map_y: np.ndarray, method: str = "spline",
+          cval: float = np.nan) -> np.ndarray:
+    """Resample ``img`` at (map_x, map_y); pixels that fall outside become ``cval`` (float output)."""
+    img = np.asarray(img)
+    if method == "spline":
+        src = img.astype(np.float64)
+        coords = np.stack([map_y, map_x])
+        if src.ndim == 2:
+            return ndimage.map_coordinates(src, coords, order=3, prefilter=True, mode="constant", cval=cval).astype(np.float32)
+        return np.stack([ndimage.map_coordinates(src[..., c], coords, order=3, prefilter=True, mode="constant", cval=cval)
+                         for c in range(src.shape[2])], axis=-1).astype(np.float32)
+    interp = {"linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC}.get(method)
+    if interp is None:
+        raise InputError("resampling method", f"unknown '{method}' (use spline, linear or cubic)")
+    out = cv2.remap(img.astype(np.float32), map_x, map_y, interp, borderMode=cv2.BORDER_CONSTANT, borderValue=float(cval))
+    return out

@@ -1,0 +1,18 @@
+"""Small typed objects that flow forward through the pipeline, and the user-facing error."""
+
+from strobostereo.core.errors import InputError
+from strobostereo.core.camera import CameraModel, StereoCalibration, CALIBRATION_SCHEMA_VERSION
+from strobostereo.core.frames import FramePair
+from strobostereo.core.maps import DepthMap, HeightMap, PointCloud, Profile
+
+__all__ = [
+    "InputError",
+    "CameraModel",
+    "StereoCalibration",
+    "CALIBRATION_SCHEMA_VERSION",
+    "FramePair",
+    "DepthMap",
+    "HeightMap",
+    "PointCloud",
+    "Profile",
+]

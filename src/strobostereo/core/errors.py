@@ -1,0 +1,37 @@
+"""The one exception type for a user's mistake.
+
+Raise :class:`InputError` whenever an input (file, option, array, config key) is wrong. The CLI
+prints its message as one line and exits with status 2, without a traceback. The message must name
+the input and say what is wrong with it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class InputError(ValueError):
+    """A user's input is wrong. ``str(err)`` names the input and the problem."""
+
+    def __init__(self, what: str, problem: str):
+        self.what = what
+        self.problem = problem
+        super().__init__(f"{what}: {problem}")
+
+
+def require_finite(name: str, arr: np.ndarray) -> np.ndarray:
+    """Return ``arr`` as an ndarray, raising :class:`InputError` if it holds NaN or inf."""
+    a = np.asarray(arr)
+    if a.dtype.kind in "fc" and not np.all(np.isfinite(a)):
+        bad = int(np.count_nonzero(~np.isfinite(a)))
+        raise InputError(name, f"contains {bad} non-finite value(s) (NaN or inf)")
+    return a
+
+
+def require_shape(name: str, arr, shape: tuple) -> np.ndarray:
+    """Check ``arr`` against ``shape`` (use ``None`` for a free axis)."""
+    a = np.asarray(arr, dtype=float)
+    if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape)):
+        want = "×".join("N" if s is None else str(s) for s in shape)
+        raise InputError(name, f"expected shape {want}, got {'×'.join(map(str, a.shape)) or 'scalar'}")
+    return a
