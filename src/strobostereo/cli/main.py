@@ -9,10 +9,13 @@ from strobostereo.core.errors import InputError
 
 # Each import registers that stage's commands on ``app``.
 from strobostereo.cli import calibrate as _calibrate  # noqa: F401,E402
+from strobostereo.cli import plan as _plan  # noqa: F401,E402
+from strobostereo.cli import acquire as _acquire  # noqa: F401,E402
 from strobostereo.cli import simulate as _simulate  # noqa: F401,E402
-from strobostereo.cli import metrology as _metrology  # noqa: F401,E402
 from strobostereo.cli import stereo as _stereo  # noqa: F401,E402
-from strobostereo.cli import acquisition as _acquisition  # noqa: F401,E402
+from strobostereo.cli import texture as _texture  # noqa: F401,E402
+from strobostereo.cli import form as _form  # noqa: F401,E402
+from strobostereo.cli import demo as _demo  # noqa: F401,E402
 
 
 @app.command("version")
