@@ -1,0 +1,481 @@
+"""Precise mode: subset-based stereo digital image correlation on a rectified pair.
+
+Per grid point, a (2M+1)² subset of the left image is registered in the right image by
+inverse-compositional Gauss–Newton (IC-GN; Baker & Matthews, IJCV 56(3) 2004; Pan, Li & Tong,
+Exp. Mech. 53 2013) minimising the zero-mean normalised SSD
+
+    C_ZNSSD = Σ [ (f − f̄)/Δf − (g − ḡ)/Δg ]²,      ZNCC = 1 − C_ZNSSD / 2      (Pan 2010, eqs 3–5)
+
+with the first-order shape function p = (u, u_x, u_y, v, v_x, v_y):
+
+    x' = x₀ + u + (1 + u_x)·Δx + u_y·Δy,   y' = y₀ + v + v_x·Δx + (1 + v_y)·Δy
+
+The Hessian H = Σ Jᵀ J, J = ∇f · ∂W/∂p, is built once from the reference subset (the point of IC);
+each step solves H Δp = −Σ Jᵀ [(f − f̄) − (Δf/Δg)(g − ḡ)] and composes W(p) ← W(p) ∘ W(Δp)⁻¹.
+The right image is interpolated with a cubic B-spline on prefiltered coefficients (Unser, IEEE SPM
+16(6) 1999); reference gradients are the B-spline's exact derivatives at the knots.
+
+Disparity d = −u (left x ↔ right x − d). Its 1-σ std is σ_d = √[σ_r² (H⁻¹)₀₀], σ_r² = Σe²/(N − 6)
+the residual variance (which carries the noise of both images, matching the two-image error of
+the estimator). Points are seeded by SGBM (fast mode), computed in parallel (numba ``prange``),
+then reliability-guided propagation (Pan, Opt. Express 17(13) 2009) grows from the best points in
+ZNCC order into points whose seed was missing or converged poorly.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+from scipy import ndimage
+
+from strobostereo.core.errors import InputError
+
+_NP = 6
+
+
+# ------------------------------------------------------------------------------------------
+# B-spline helpers
+def bspline_coefficients(img: np.ndarray) -> np.ndarray:
+    """Cubic B-spline coefficients of ``img`` (float64; NaN → 0, mirror boundary)."""
+    return ndimage.spline_filter(np.nan_to_num(np.asarray(img, np.float64)), order=3, mode="mirror")
+
+
+def bspline_gradients(coef: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact x/y derivatives of the cubic B-spline interpolant at the pixel centres.
+
+    At a knot, s = (c₋₁ + 4c₀ + c₊₁)/6 along an axis and s' = (c₊₁ − c₋₁)/2 (Unser 1999).
+    """
+    c = np.pad(coef, 1, mode="reflect")
+    smooth_y = (c[:-2, :] + 4 * c[1:-1, :] + c[2:, :]) / 6.0
+    smooth_x = (c[:, :-2] + 4 * c[:, 1:-1] + c[:, 2:]) / 6.0
+    gx = (smooth_y[:, 2:] - smooth_y[:, :-2]) / 2.0
+    gy = (smooth_x[2:, :] - smooth_x[:-2, :]) / 2.0
+    return gx, gy
+
+
+@nb.njit(cache=True, inline="always")
+def _bs_eval(c, x, y):
+    ix = int(math.floor(x))
+    iy = int(math.floor(y))
+    tx = x - ix
+    ty = y - iy
+    wx0 = (1 - tx) ** 3 / 6.0
+    wx1 = (3 * tx**3 - 6 * tx**2 + 4) / 6.0
+    wx2 = (-3 * tx**3 + 3 * tx**2 + 3 * tx + 1) / 6.0
+    wx3 = tx**3 / 6.0
+    wy0 = (1 - ty) ** 3 / 6.0
+    wy1 = (3 * ty**3 - 6 * ty**2 + 4) / 6.0
+    wy2 = (-3 * ty**3 + 3 * ty**2 + 3 * ty + 1) / 6.0
+    wy3 = ty**3 / 6.0
+    r0 = wx0 * c[iy - 1, ix - 1] + wx1 * c[iy - 1, ix] + wx2 * c[iy - 1, ix + 1] + wx3 * c[iy - 1, ix + 2]
+    r1 = wx0 * c[iy, ix - 1] + wx1 * c[iy, ix] + wx2 * c[iy, ix + 1] + wx3 * c[iy, ix + 2]
+    r2 = wx0 * c[iy + 1, ix - 1] + wx1 * c[iy + 1, ix] + wx2 * c[iy + 1, ix + 1] + wx3 * c[iy + 1, ix + 2]
+    r3 = wx0 * c[iy + 2, ix - 1] + wx1 * c[iy + 2, ix] + wx2 * c[iy + 2, ix + 1] + wx3 * c[iy + 2, ix + 2]
+    return wy0 * r0 + wy1 * r1 + wy2 * r2 + wy3 * r3
+
+
+@nb.njit(cache=True)
+def bspline_sample(c, xs, ys):
+    """Evaluate the cubic B-spline with coefficients ``c`` at points (xs, ys) (for tests)."""
+    out = np.empty(xs.size)
+    for k in range(xs.size):
+        out[k] = _bs_eval(c, xs.flat[k], ys.flat[k])
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# IC-GN kernel
+@nb.njit(cache=True)
+def _chol6(H, L):
+    n = 6
+    for i in range(n):
+        for j in range(i + 1):
+            s = H[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if s <= 0.0:
+                    return False
+                L[i, i] = math.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+    return True
+
+
+@nb.njit(cache=True)
+def _chol_solve(L, b, x):
+    n = 6
+    y = np.empty(n)
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        y[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+
+
+@nb.njit(cache=True)
+def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, p_out, res):
+    """Register the subset centred on integer (x0, y0); writes p_out and res = (zncc, σ_u, iters, ok)."""
+    n = 2 * M + 1
+    N = n * n
+    H_img, W_img = coef.shape
+    res[0] = -1.0
+    res[1] = np.nan
+    res[2] = 0.0
+    res[3] = 0.0
+    for k in range(_NP):
+        p_out[k] = p_in[k]
+    if x0 - M < 0 or y0 - M < 0 or x0 + M >= W_img or y0 + M >= H_img:
+        return
+    f = np.empty(N)
+    J = np.empty((N, _NP))
+    fm = 0.0
+    idx = 0
+    for j in range(-M, M + 1):
+        for i in range(-M, M + 1):
+            v = f_img[y0 + j, x0 + i]
+            if not math.isfinite(v):
+                return
+            f[idx] = v
+            fm += v
+            idx += 1
+    fm /= N
+    df2 = 0.0
+    for k in range(N):
+        f[k] -= fm
+        df2 += f[k] * f[k]
+    if df2 <= 1e-12:
+        return
+    df = math.sqrt(df2)
+    H = np.zeros((_NP, _NP))
+    idx = 0
+    for j in range(-M, M + 1):
+        for i in range(-M, M + 1):
+            gx = gx_img[y0 + j, x0 + i]
+            gy = gy_img[y0 + j, x0 + i]
+            J[idx, 0] = gx
+            J[idx, 1] = gx * i
+            J[idx, 2] = gx * j
+            J[idx, 3] = gy
+            J[idx, 4] = gy * i
+            J[idx, 5] = gy * j
+            idx += 1
+    for a in range(_NP):
+        for b in range(a + 1):
+            s = 0.0
+            for k in range(N):
+                s += J[k, a] * J[k, b]
+            H[a, b] = s
+            H[b, a] = s
+    L = np.zeros((_NP, _NP))
+    if not _chol6(H, L):
+        return
+    p = np.empty(_NP)
+    for k in range(_NP):
+        p[k] = p_in[k]
+    g = np.empty(N)
+    bvec = np.empty(_NP)
+    dp = np.zeros(_NP)
+    it = 0
+    converged = False
+    gm = 0.0
+    dg = 1.0
+    while it < max_iter:
+        it += 1
+        # warp the subset and sample the right image
+        a11 = 1.0 + p[1]
+        a12 = p[2]
+        a21 = p[4]
+        a22 = 1.0 + p[5]
+        gm = 0.0
+        idx = 0
+        for j in range(-M, M + 1):
+            for i in range(-M, M + 1):
+                xw = x0 + p[0] + a11 * i + a12 * j
+                yw = y0 + p[3] + a21 * i + a22 * j
+                if xw < 1.0 or yw < 1.0 or xw >= W_img - 3 or yw >= H_img - 3:
+                    return
+                if bad[int(yw), int(xw)]:
+                    return
+                v = _bs_eval(coef, xw, yw)
+                g[idx] = v
+                gm += v
+                idx += 1
+        gm /= N
+        dg2 = 0.0
+        for k in range(N):
+            g[k] -= gm
+            dg2 += g[k] * g[k]
+        if dg2 <= 1e-12:
+            return
+        dg = math.sqrt(dg2)
+        ratio = df / dg
+        for a in range(_NP):
+            bvec[a] = 0.0
+        for k in range(N):
+            e = f[k] - ratio * g[k]
+            for a in range(_NP):
+                bvec[a] += J[k, a] * e
+        for a in range(_NP):
+            bvec[a] = -bvec[a]
+        _chol_solve(L, bvec, dp)
+        # W(p) ← W(p) ∘ W(dp)⁻¹ (3×3 affine matrices)
+        b11 = 1.0 + dp[1]
+        b12 = dp[2]
+        b21 = dp[4]
+        b22 = 1.0 + dp[5]
+        det = b11 * b22 - b12 * b21
+        if abs(det) < 1e-9:
+            return
+        i11 = b22 / det
+        i12 = -b12 / det
+        i21 = -b21 / det
+        i22 = b11 / det
+        i13 = -(i11 * dp[0] + i12 * dp[3])
+        i23 = -(i21 * dp[0] + i22 * dp[3])
+        n11 = a11 * i11 + a12 * i21
+        n12 = a11 * i12 + a12 * i22
+        n13 = a11 * i13 + a12 * i23 + p[0]
+        n21 = a21 * i11 + a22 * i21
+        n22 = a21 * i12 + a22 * i22
+        n23 = a21 * i13 + a22 * i23 + p[3]
+        p[0] = n13
+        p[1] = n11 - 1.0
+        p[2] = n12
+        p[3] = n23
+        p[4] = n21
+        p[5] = n22 - 1.0
+        step = math.sqrt(dp[0] ** 2 + dp[3] ** 2 + (M * dp[1]) ** 2 + (M * dp[2]) ** 2
+                         + (M * dp[4]) ** 2 + (M * dp[5]) ** 2)
+        if step < tol:
+            converged = True
+            break
+        if abs(p[0] - p_in[0]) > M or abs(p[3] - p_in[3]) > M:
+            return  # diverged: moved further than half a subset from its seed
+    if not converged:
+        return
+    # final residual and criterion at the converged p
+    a11 = 1.0 + p[1]
+    a12 = p[2]
+    a21 = p[4]
+    a22 = 1.0 + p[5]
+    gm = 0.0
+    idx = 0
+    for j in range(-M, M + 1):
+        for i in range(-M, M + 1):
+            xw = x0 + p[0] + a11 * i + a12 * j
+            yw = y0 + p[3] + a21 * i + a22 * j
+            if xw < 1.0 or yw < 1.0 or xw >= W_img - 3 or yw >= H_img - 3:
+                return
+            if bad[int(yw), int(xw)]:
+                return
+            v = _bs_eval(coef, xw, yw)
+            g[idx] = v
+            gm += v
+            idx += 1
+    gm /= N
+    dg2 = 0.0
+    for k in range(N):
+        g[k] -= gm
+        dg2 += g[k] * g[k]
+    if dg2 <= 1e-12:
+        return
+    dg = math.sqrt(dg2)
+    ratio = df / dg
+    c_znssd = 0.0
+    ssr = 0.0
+    for k in range(N):
+        t = f[k] / df - g[k] / dg
+        c_znssd += t * t
+        e = f[k] - ratio * g[k]
+        ssr += e * e
+    # (H⁻¹)₀₀ from the Cholesky factor: solve H x = e₀
+    e0 = np.zeros(_NP)
+    e0[0] = 1.0
+    hinv0 = np.zeros(_NP)
+    _chol_solve(L, e0, hinv0)
+    var_r = ssr / (N - _NP)
+    for k in range(_NP):
+        p_out[k] = p[k]
+    res[0] = 1.0 - 0.5 * c_znssd
+    res[1] = math.sqrt(max(var_r * hinv0[0], 0.0))
+    res[2] = it
+    res[3] = 1.0
+
+
+@nb.njit(cache=True, parallel=True)
+def icgn_points(f_img, gx_img, gy_img, coef, bad, xs, ys, p_init, M, max_iter, tol):
+    """IC-GN at many points in parallel. Returns p (N, 6) and res (N, 4) = (zncc, σ_u, iters, ok)."""
+    n = xs.size
+    P = np.empty((n, _NP))
+    R = np.empty((n, 4))
+    for k in nb.prange(n):
+        _icgn_one(f_img, gx_img, gy_img, coef, bad, xs[k], ys[k], p_init[k], M, max_iter, tol, P[k], R[k])
+    return P, R
+
+
+@nb.njit(cache=True)
+def icgn_single(f_img, gx_img, gy_img, coef, bad, x0, y0, p_init, M, max_iter, tol):
+    p = np.empty(_NP)
+    r = np.empty(4)
+    _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_init, M, max_iter, tol, p, r)
+    return p, r
+
+
+# ------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DICResult:
+    disparity_px: np.ndarray
+    confidence: np.ndarray
+    sigma_px: np.ndarray
+    grid_x: np.ndarray
+    grid_y: np.ndarray
+    grid_disparity_px: np.ndarray
+    grid_confidence: np.ndarray
+    grid_sigma_px: np.ndarray
+    grid_v_px: np.ndarray  # vertical offset found (rectification residual), px
+    n_propagated: int
+
+
+def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset: int = 31, step: int = 4,
+              min_zncc: float = 0.8, max_sigma_px: float = 0.1, max_iter: int = 30, tol: float = 1e-4,
+              seed: np.ndarray | None = None, seed_block: int = 5, dense: bool = True) -> DICResult:
+    """Subset stereo-DIC of a rectified pair on a grid with spacing ``step`` px.
+
+    Parameters
+    ----------
+    left, right : (H, W) float arrays (NaN allowed outside the view).
+    min_disparity, max_disparity : px. Search range of the SGBM seed; final values outside it are
+        rejected.
+    subset : odd int, subset side (px). 31 gives ≈ 0.003 px on good speckle (shared/NOTES.md).
+    step : grid spacing (px).
+    min_zncc : points converging below this ZNCC are invalid.
+    max_sigma_px : points whose estimated σ_d exceeds this are invalid (textureless, blurred).
+    seed : optional (H, W) seed disparity; default SGBM (fast mode) of the same pair.
+    dense : also return (H, W) fields interpolated between valid grid neighbours.
+    """
+    if subset < 5 or subset % 2 == 0:
+        raise InputError("subset", f"must be an odd size ≥ 5 px, got {subset}")
+    if step < 1:
+        raise InputError("step", f"must be ≥ 1 px, got {step}")
+    fl = np.asarray(left, np.float64)
+    fr = np.asarray(right, np.float64)
+    H, W = fl.shape
+    M = subset // 2
+    if seed is None:
+        from strobostereo.stereo.sgbm import match_sgbm
+
+        seed, _ = match_sgbm(fl, fr, min_disparity, max_disparity, block_size=seed_block)
+    seed = np.asarray(seed, np.float64)
+    coef_l = bspline_coefficients(fl)
+    gx, gy = bspline_gradients(coef_l)
+    coef_r = bspline_coefficients(fr)
+    # right pixels near NaN are unusable: the prefilter spreads the NaN→0 fill ~8 px (pole 0.268⁸ ≈ 3e-5)
+    bad = ndimage.binary_dilation(~np.isfinite(fr), iterations=8)
+    bad[:2, :] = True
+    bad[-3:, :] = True
+    bad[:, :2] = True
+    bad[:, -3:] = True
+    fl_masked = np.where(np.isfinite(fl), fl, np.nan)
+
+    gxs = np.arange(M + 2, W - M - 3, step)
+    gys = np.arange(M + 2, H - M - 3, step)
+    if gxs.size == 0 or gys.size == 0:
+        raise InputError("image", f"too small ({W}×{H} px) for {subset}×{subset} px subsets")
+    GX, GY = np.meshgrid(gxs, gys)
+    ny, nx = GX.shape
+    # seed: SGBM disparity at the point, else the median of valid SGBM values in the subset
+    s0 = seed[GY, GX]
+    p_init = np.zeros((ny * nx, _NP))
+    p_init[:, 0] = -s0.ravel()
+    has_seed = np.isfinite(s0).ravel()
+    idx = np.flatnonzero(has_seed)
+    P = np.full((ny * nx, _NP), np.nan)
+    Rres = np.zeros((ny * nx, 4))
+    Rres[:, 0] = -1.0
+    Rres[:, 1] = np.nan
+    if idx.size:
+        p1, r1 = icgn_points(fl_masked, gx, gy, coef_r, bad, GX.ravel()[idx].astype(np.int64),
+                             GY.ravel()[idx].astype(np.int64), p_init[idx], M, max_iter, tol)
+        P[idx] = p1
+        Rres[idx] = r1
+    n_prop = _propagate(P, Rres, GX, GY, fl_masked, gx, gy, coef_r, bad, M, max_iter, tol, min_zncc, max_sigma_px)
+    zncc = Rres[:, 0].reshape(ny, nx)
+    sig = Rres[:, 1].reshape(ny, nx)
+    d = -P[:, 0].reshape(ny, nx)
+    ok = (Rres[:, 3].reshape(ny, nx) > 0) & (zncc >= min_zncc) & (sig <= max_sigma_px) & np.isfinite(d)
+    ok &= (d >= min_disparity - 1.0) & (d <= max_disparity + 1.0)
+    gd = np.where(ok, d, np.nan).astype(np.float32)
+    gc = np.where(ok, np.clip(zncc, 0.0, 1.0), 0.0).astype(np.float32)
+    gs = np.where(ok, sig, np.nan).astype(np.float32)
+    gv = np.where(ok, P[:, 3].reshape(ny, nx), np.nan).astype(np.float32)
+    if dense:
+        dd, dc, ds = (_grid_to_dense(a, gxs, gys, H, W) for a in (gd, gc, gs))
+        dc = np.where(np.isfinite(dd), dc, 0.0).astype(np.float32)
+    else:
+        dd = dc = ds = None
+    return DICResult(dd, dc, ds, gxs, gys, gd, gc, gs, gv, n_prop)
+
+
+def _grid_to_dense(g: np.ndarray, gxs, gys, H, W) -> np.ndarray:
+    """Bilinear interpolation of a grid field onto every pixel; NaN outside the grid or next to NaN."""
+    step_x = gxs[1] - gxs[0] if gxs.size > 1 else 1
+    step_y = gys[1] - gys[0] if gys.size > 1 else 1
+    xs = (np.arange(W) - gxs[0]) / step_x
+    ys = (np.arange(H) - gys[0]) / step_y
+    X, Y = np.meshgrid(xs, ys)
+    out = ndimage.map_coordinates(g.astype(np.float64), np.stack([Y, X]), order=1, mode="constant",
+                                  cval=np.nan, prefilter=False)
+    return out.astype(np.float32)
+
+
+def _propagate(P, Rres, GX, GY, f, gx, gy, coef, bad, M, max_iter, tol, min_zncc, max_sigma_px) -> int:
+    """Reliability-guided propagation (Pan 2009): pop the best point, refine its 4-neighbours from it.
+
+    A neighbour is (re)computed when it has no result, or a worse ZNCC than ``min_zncc``; its
+    initial guess is the popped point's warp moved by the grid offset (first-order extrapolation).
+    Each point is tried from at most 4 neighbours. Returns the number of points changed.
+    """
+    ny, nx = GX.shape
+    good = (Rres[:, 3] > 0) & (Rres[:, 0] >= min_zncc) & (Rres[:, 1] <= max_sigma_px)
+    if good.all() or not good.any():
+        return 0
+    tries = np.zeros(ny * nx, np.int8)
+    heap = [(-Rres[k, 0], int(k)) for k in np.flatnonzero(good)]
+    heapq.heapify(heap)
+    done = good.copy()
+    changed = 0
+    while heap:
+        _, k = heapq.heappop(heap)
+        i, j = divmod(k, nx)
+        for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            ii, jj = i + di, j + dj
+            if ii < 0 or jj < 0 or ii >= ny or jj >= nx:
+                continue
+            kk = ii * nx + jj
+            if done[kk] or tries[kk] >= 4:
+                continue
+            tries[kk] += 1
+            ddx = float(GX[ii, jj] - GX[i, j])
+            ddy = float(GY[ii, jj] - GY[i, j])
+            p0 = P[k].copy()
+            p0[0] += p0[1] * ddx + p0[2] * ddy
+            p0[3] += p0[4] * ddx + p0[5] * ddy
+            p, r = icgn_single(f, gx, gy, coef, bad, int(GX[ii, jj]), int(GY[ii, jj]), p0, M, max_iter, tol)
+            if r[3] > 0 and r[0] > Rres[kk, 0]:
+                P[kk] = p
+                Rres[kk] = r
+                changed += 1
+                if r[0] >= min_zncc and r[1] <= max_sigma_px:
+                    done[kk] = True
+                    heapq.heappush(heap, (-r[0], kk))
+    return changed

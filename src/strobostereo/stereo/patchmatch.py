@@ -1,0 +1,175 @@
+"""Quality mode: PatchMatch Stereo with slanted support windows (Bleyer, Rhemann & Rother, BMVC 2011).
+
+Every pixel carries a 3-D plane ``d = a·x + b·y + c`` instead of a fronto-parallel disparity, so
+slanted surfaces (rolls, flanks, chamfers) are matched without the staircase of window matchers.
+Steps (PMS §2): random plane initialisation; iterations of spatial propagation, view propagation
+and plane refinement in both views; left–right check; background filling of the invalid pixels
+and a weighted median over them. The hot loops are numba kernels in :mod:`._pm_kernels`.
+
+Departures from the paper, chosen for the 2-core budget (see ``docs/benchmarks/middlebury.md``):
+
+* the 35×35 support window is sampled every ``window_step`` (default 2) px;
+* spatial propagation is red–black (checkerboard) and parallel, not a serial scan, with
+  neighbours at distance 1 and 5 (Galliani et al., ICCV 2015), so more iterations are needed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from strobostereo.core.errors import InputError
+from strobostereo.stereo import _pm_kernels as K
+
+
+def _prepare(name: str, img) -> np.ndarray:
+    a = np.asarray(img)
+    if a.ndim == 3 and a.shape[2] == 4:
+        a = a[..., :3]
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[..., 0]
+    if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] != 3):
+        raise InputError(name, f"must be a 2-D grey or (H, W, 3) colour image, got shape {a.shape}")
+    if a.dtype.kind not in "uif":
+        raise InputError(name, f"has unsupported pixel type {a.dtype}")
+    if a.shape[0] < 8 or a.shape[1] < 8:
+        raise InputError(name, f"is too small ({a.shape[1]}×{a.shape[0]} px)")
+    if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+        bad = int(np.count_nonzero(~np.isfinite(a)))
+        raise InputError(name, f"contains {bad} non-finite pixel(s) (NaN or inf)")
+    if a.ndim == 2:
+        a = np.repeat(a[..., None], 3, axis=2)  # grey: ‖·‖₁ over 3 equal channels keeps τ_col's meaning
+    return a.astype(np.float32)
+
+
+def _gradient_x(img3: np.ndarray) -> np.ndarray:
+    # PMS eq. 5 uses the grey-value gradient; central difference along x (the epipolar direction).
+    g = img3.mean(axis=2)
+    gx = np.zeros_like(g)
+    gx[:, 1:-1] = 0.5 * (g[:, 2:] - g[:, :-2])
+    return gx
+
+
+def _stack(img3: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.concatenate([img3, _gradient_x(img3)[..., None]], axis=2), dtype=np.float32)
+
+
+def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 35, window_step: int = 2,
+                     iterations: int = 6, gamma: float = 10.0, alpha: float = 0.9, tau_col: float = 10.0,
+                     tau_grad: float = 2.0, lr_tol_px: float = 1.0, max_slant_deg: float = 75.0,
+                     refine_min_px: float = 0.1, view_propagation: bool = True, fill: bool = True,
+                     seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Left-view disparity of a rectified pair by PatchMatch Stereo (Bleyer et al., BMVC 2011).
+
+    Parameters
+    ----------
+    left, right : (H, W) or (H, W, 3) arrays, uint8 / uint16 / float
+        Rectified pair: left pixel (x, y) matches right pixel (x − d, y). Both are mapped together
+        onto 0..255 (uint8 as is) so that γ, τ_col and τ_grad keep the paper's meaning.
+    d_min, d_max : float
+        Disparity search range in px (inclusive); every plane is kept inside it at its own pixel.
+    window : int
+        Support window side in px (PMS: 35).
+    window_step : int
+        Sampling step inside the window (1 = every pixel as in PMS; 2 is ≈ 4× faster).
+    iterations : int
+        Red–black iterations per view (each updates every pixel once).
+    gamma, alpha, tau_col, tau_grad : float
+        PMS eqs 3 and 5 (paper values 10, 0.9, 10, 2), on the 0..255 grey scale.
+    lr_tol_px : float
+        Left–right check tolerance (PMS: 1 px).
+    max_slant_deg : float
+        Largest angle of a plane normal from the viewing axis in (x, y, d) space.
+    refine_min_px : float
+        Refinement stops once the disparity search interval is below this (PMS: 0.1).
+    view_propagation : bool
+        Test the other view's planes that land on a pixel (PMS §2.2).
+    fill : bool
+        Fill the pixels that fail the left–right check (background plane + weighted median,
+        PMS §2.3). Without it they are NaN.
+    seed : int
+        Seed of the counter-based random numbers; a given seed gives the same map on any thread
+        count.
+
+    Returns
+    -------
+    disparity_px : (H, W) float32
+        Left-view disparity, NaN = invalid (only where ``fill=False`` or a row holds no pixel
+        that passes the left–right check).
+    confidence : (H, W) float32 in 0..1
+        ``exp(−|d_L − d_R|) · (1 − m/m_max)`` for pixels passing the left–right check, where m is
+        the plane's matching cost and m_max that of a window mismatched everywhere; **0 for
+        filled pixels**, whose disparity is inferred from their neighbours, not matched.
+    """
+    L = _prepare("left image", left)
+    R = _prepare("right image", right)
+    if L.shape != R.shape:
+        raise InputError("stereo pair", f"left is {L.shape[1]}×{L.shape[0]} px but right is "
+                         f"{R.shape[1]}×{R.shape[0]} px")
+    if not (np.isfinite(d_min) and np.isfinite(d_max)) or d_max <= d_min:
+        raise InputError("disparity range", f"need finite d_min < d_max, got [{d_min}, {d_max}]")
+    if window < 3 or window % 2 == 0:
+        raise InputError("window", f"must be an odd size ≥ 3 px, got {window}")
+    if window_step < 1 or window_step > window // 2:
+        raise InputError("window_step", f"must be in 1..{window // 2}, got {window_step}")
+    if iterations < 1:
+        raise InputError("iterations", f"must be ≥ 1, got {iterations}")
+    if not (0.0 < max_slant_deg < 90.0):
+        raise InputError("max_slant_deg", f"must be in (0, 90), got {max_slant_deg}")
+
+    # one common linear map onto 0..255 (keeps the photometric relation between the views)
+    if not (np.asarray(left).dtype == np.uint8 and np.asarray(right).dtype == np.uint8):
+        lo, hi = float(min(L.min(), R.min())), float(max(L.max(), R.max()))
+        s = 255.0 / (hi - lo) if hi > lo else 1.0
+        L = (L - lo) * s
+        R = (R - lo) * s
+    H, W = L.shape[:2]
+    half = window // 2
+    step = int(window_step)
+    # reference view 0 = left, other = right; view 1 = mirrored right, other = mirrored left
+    I = [_stack(L), _stack(R[:, ::-1].copy())]
+    O = [_stack(R), _stack(L[:, ::-1].copy())]
+    lut = np.exp(-np.arange(3 * 256 + 1, dtype=np.float64) / gamma).astype(np.float32)  # PMS eq. 3
+    dmin, dmax = float(d_min), float(d_max)
+    slant = np.deg2rad(max_slant_deg)
+
+    planes = [np.empty((H, W, 3), np.float64) for _ in range(2)]
+    costs = [np.empty((H, W), np.float64) for _ in range(2)]
+    for v in range(2):
+        K.init_planes(planes[v], H, W, dmin, dmax, int(seed), v, slant)
+        K.init_costs(I[v], O[v], lut, planes[v], costs[v], half, step, alpha, tau_col, tau_grad)
+    for it in range(iterations):
+        for v in range(2):
+            for colour in (0, 1):
+                K.sweep(I[v], O[v], lut, planes[v], costs[v], planes[1 - v], colour, it, int(seed), v, half,
+                        step, alpha, tau_col, tau_grad, dmin, dmax, slant, bool(view_propagation),
+                        float(refine_min_px))
+
+    d0 = np.empty((H, W), np.float64)
+    d1 = np.empty((H, W), np.float64)
+    K.plane_disparity(planes[0], d0)
+    K.plane_disparity(planes[1], d1)
+    valid = np.empty((H, W), np.bool_)
+    lr_diff = np.empty((H, W), np.float64)
+    K.lr_check(d0, d1, float(lr_tol_px), valid, lr_diff)
+
+    # confidence of matched pixels: LR agreement × normalised matching cost
+    wsum = np.empty((H, W), np.float64)
+    _window_weight_sum(I[0], lut, half, step, wsum)
+    rho_max = (1.0 - alpha) * tau_col + alpha * tau_grad
+    cost_n = np.clip(costs[0] / np.maximum(wsum * rho_max, 1e-12), 0.0, 1.0)
+    conf = np.where(valid, np.exp(-np.minimum(lr_diff, 50.0)) * (1.0 - cost_n), 0.0).astype(np.float32)
+
+    if not fill:
+        out = np.where(valid, d0, np.nan).astype(np.float32)
+        return out, conf
+    filled = d0.copy()
+    K.fill_background(planes[0], valid, filled)
+    filled[~np.isfinite(filled)] = np.nan
+    med = np.empty_like(filled)
+    K.weighted_median(I[0], lut, filled, valid, half, step, med)
+    med = np.clip(med, dmin, dmax)
+    return med.astype(np.float32), conf
+
+
+def _window_weight_sum(I0, lut, half, step, out):
+    K.weight_sums(I0, lut, half, step, out)

@@ -1,0 +1,300 @@
+"""The one reconstruction core: :func:`match` for rectified pairs, :class:`StereoReconstructor` /
+:func:`reconstruct` for calibrated, unrectified frame pairs. The CLI, tests and benchmarks call these.
+
+Modes
+-----
+``"fast"``     OpenCV SGBM (:mod:`strobostereo.stereo.sgbm`); rectification by cv2.remap (linear).
+``"precise"``  subset stereo-DIC, IC-GN + cubic B-spline, seeded by SGBM, reliability-guided
+               (:mod:`strobostereo.stereo.dic`); rectification by cubic-spline resampling
+               (shared/NOTES.md: INTER_CUBIC alone adds 0.02–0.03 px).
+``"quality"``  PatchMatch stereo (:mod:`strobostereo.stereo.patchmatch`, another engineer's module).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from strobostereo.calibration.rectify import Rectification, rectify_stereo
+from strobostereo.core.camera import StereoCalibration
+from strobostereo.core.errors import InputError
+from strobostereo.core.frames import FramePair
+from strobostereo.core.maps import DepthMap, PointCloud
+from strobostereo.stereo._validate import as_grey_float, check_pair
+from strobostereo.stereo.triangulate import left_pixels_in_rectified, reproject, sample_rectified
+
+MODES = ("fast", "precise", "quality")
+LOW_CONFIDENCE = 0.5  # a pixel below this confidence counts as low-confidence
+
+
+@dataclass(frozen=True)
+class MatchResult:
+    """Left-view disparity of a rectified pair: left (x, y) ↔ right (x − d, y).
+
+    ``disparity_px``, ``confidence`` (0..1) and ``sigma_px`` (1-σ, NaN where unknown) are (H, W)
+    float32. In precise mode they are measured on a grid (``grid_x``, ``grid_y``; the ``grid_*``
+    arrays) and bilinearly interpolated between four valid grid neighbours elsewhere (NaN if any is
+    invalid). ``low_confidence_fraction`` is the share of in-view pixels that are invalid or below
+    confidence 0.5.
+    """
+
+    disparity_px: np.ndarray
+    confidence: np.ndarray
+    sigma_px: np.ndarray
+    low_confidence_fraction: float
+    mode: str
+    min_disparity: float
+    max_disparity: float
+    grid_x: np.ndarray | None = None
+    grid_y: np.ndarray | None = None
+    grid_disparity_px: np.ndarray | None = None
+    grid_confidence: np.ndarray | None = None
+    grid_sigma_px: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def valid(self) -> np.ndarray:
+        return np.isfinite(self.disparity_px)
+
+
+def _low_conf_fraction(disp, conf, in_view) -> float:
+    n = int(np.count_nonzero(in_view))
+    if n == 0:
+        return 1.0
+    low = (~np.isfinite(disp) | (conf < LOW_CONFIDENCE)) & in_view
+    return float(np.count_nonzero(low)) / n
+
+
+def match(left, right, min_disparity: float = 0.0, max_disparity: float = 64.0, mode: str = "fast",
+          *, in_view: np.ndarray | None = None, allow_nan: bool = False, **kw) -> MatchResult:
+    """Dense disparity of an already rectified pair.
+
+    Parameters
+    ----------
+    left, right : (H, W) grey or (H, W, 3) colour arrays of the same size, finite.
+    min_disparity, max_disparity : float, px. The disparity search range (left x − right x).
+    mode : "fast" | "precise" | "quality".
+    in_view : optional bool mask of pixels seen by both views (rectification border excluded),
+        used for ``low_confidence_fraction``.
+    allow_nan : accept NaN pixels (the out-of-view border of a rectified image); internal use.
+    **kw : passed to the mode's matcher (:func:`~strobostereo.stereo.sgbm.match_sgbm`,
+        :func:`~strobostereo.stereo.dic.match_dic`, ``patchmatch.match_patchmatch``).
+
+    Returns
+    -------
+    MatchResult
+    """
+    if mode not in MODES:
+        raise InputError("mode", f"unknown '{mode}' (use one of {', '.join(MODES)})")
+    for name, v in (("min disparity", min_disparity), ("max disparity", max_disparity)):
+        if not math.isfinite(float(v)):
+            raise InputError(name, "must be a finite number")
+    if max_disparity <= min_disparity:
+        raise InputError("disparity range", f"max disparity ({max_disparity}) must exceed min disparity ({min_disparity})")
+    raw_l, raw_r = np.asarray(left), np.asarray(right)
+    if raw_l.shape[:2] != raw_r.shape[:2]:
+        raise InputError("stereo pair", f"left is {raw_l.shape[1] if raw_l.ndim > 1 else '?'}×{raw_l.shape[0]} px "
+                                        f"but right is {raw_r.shape[1] if raw_r.ndim > 1 else '?'}×{raw_r.shape[0]} px")
+    gl = raw_l if (raw_l.dtype == np.uint8 and raw_l.ndim == 2) else as_grey_float("left image", raw_l, allow_nan)
+    gr = raw_r if (raw_r.dtype == np.uint8 and raw_r.ndim == 2) else as_grey_float("right image", raw_r, allow_nan)
+    check_pair(gl, gr)
+    if in_view is None:
+        in_view = np.isfinite(gl) & np.isfinite(gr) if gl.dtype.kind == "f" else np.ones(gl.shape, bool)
+
+    grid = {}
+    if mode == "fast":
+        from strobostereo.stereo.sgbm import match_sgbm
+
+        disp, conf = match_sgbm(gl, gr, min_disparity, max_disparity, **kw)
+        sigma = np.full(disp.shape, np.nan, np.float32)  # SGBM error is bias-dominated: no honest σ
+    elif mode == "precise":
+        from strobostereo.stereo.dic import match_dic
+
+        out = match_dic(gl, gr, min_disparity, max_disparity, **kw)
+        disp, conf, sigma = out.disparity_px, out.confidence, out.sigma_px
+        grid = dict(grid_x=out.grid_x, grid_y=out.grid_y, grid_disparity_px=out.grid_disparity_px,
+                    grid_confidence=out.grid_confidence, grid_sigma_px=out.grid_sigma_px)
+    else:
+        try:
+            from strobostereo.stereo.patchmatch import match_patchmatch
+        except ImportError as e:
+            raise InputError("mode", f"'quality' needs strobostereo.stereo.patchmatch, which is not available ({e})") from None
+        disp, conf = match_patchmatch(gl, gr, float(min_disparity), float(max_disparity), **kw)
+        disp = np.asarray(disp, np.float32)
+        conf = np.asarray(conf, np.float32)
+        sigma = np.full(disp.shape, np.nan, np.float32)
+    disp = np.where(in_view, disp, np.nan).astype(np.float32, copy=False)
+    conf = np.where(np.isfinite(disp), conf, 0.0).astype(np.float32, copy=False)
+    return MatchResult(
+        disparity_px=disp, confidence=conf, sigma_px=sigma.astype(np.float32, copy=False),
+        low_confidence_fraction=_low_conf_fraction(disp, conf, in_view), mode=mode,
+        min_disparity=float(min_disparity), max_disparity=float(max_disparity), **grid,
+    )
+
+
+@dataclass(frozen=True)
+class Reconstruction:
+    """Output of :func:`reconstruct`.
+
+    ``depth`` is on the unrectified left image grid (mm; ``xyz_mm``, ``sigma_mm``, ``confidence``);
+    ``cloud`` holds the measured points in the left camera frame (mm) with confidence and
+    ``sigma_mm`` (1-σ along the viewing ray); ``disparity`` is the :class:`MatchResult` on the
+    rectified grid; ``rectification`` the :class:`~strobostereo.calibration.rectify.Rectification`.
+    """
+
+    depth: DepthMap
+    cloud: PointCloud
+    disparity: MatchResult
+    rectification: Rectification
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def low_confidence_fraction(self) -> float:
+        return self.disparity.low_confidence_fraction
+
+
+class StereoReconstructor:
+    """Calibrated reconstruction, caching everything that depends only on the calibration.
+
+    Parameters
+    ----------
+    calib : StereoCalibration
+    mode : "fast" | "precise" | "quality"
+    min_disparity, max_disparity : float, optional. Raw rectified search range (px). Default: from
+        ``depth_range_mm`` if given, else the dominant shift of the pair (phase correlation) ± ``search_px``.
+    depth_range_mm : (z_min, z_max), optional. Converted to disparities through ``Q``.
+    search_px : half-width of the automatic search range.
+    rectification : a precomputed rectification (else ``rectify_stereo(calib)``).
+    **match_kw : passed to :func:`match` (e.g. ``step``, ``subset`` for precise mode).
+    """
+
+    def __init__(self, calib: StereoCalibration, mode: str = "precise", *, min_disparity: float | None = None,
+                 max_disparity: float | None = None, depth_range_mm: tuple[float, float] | None = None,
+                 search_px: float = 64.0, rectification: Rectification | None = None, **match_kw):
+        if mode not in MODES:
+            raise InputError("mode", f"unknown '{mode}' (use one of {', '.join(MODES)})")
+        if not isinstance(calib, StereoCalibration):
+            raise InputError("calibration", f"expected a StereoCalibration, got {type(calib).__name__}")
+        self.calib = calib
+        self.mode = mode
+        self.match_kw = match_kw
+        self.search_px = float(search_px)
+        self.rect = rectification or rectify_stereo(calib)
+        if tuple(self.rect.size) != tuple(calib.image_size):
+            raise InputError("rectification", "new_size differs from the image size; not supported by reconstruct")
+        if depth_range_mm is not None and min_disparity is None and max_disparity is None:
+            min_disparity, max_disparity = self.disparity_range_for_depth(*depth_range_mm)
+        self.min_disparity, self.max_disparity = min_disparity, max_disparity
+        if (min_disparity is None) != (max_disparity is None):
+            raise InputError("disparity range", "give both min and max disparity, or neither")
+        # left pixel → rectified left position; per-pixel ray numerators R1ᵀ·(a, b, c) of Q
+        self.mx, self.my = left_pixels_in_rectified(calib, self.rect)
+        w, h = calib.image_size
+        self.in_view_left = self._in_view(self.rect.map_left, w, h)
+        self.in_view_right = self._in_view(self.rect.map_right, w, h)
+
+    @staticmethod
+    def _in_view(m, w, h) -> np.ndarray:
+        mx, my = m
+        return (mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)
+
+    def disparity_range_for_depth(self, z_min: float, z_max: float) -> tuple[float, float]:
+        """Raw rectified disparities bounding depths [z_min, z_max] mm (Z = f / w, w = Q32·d + Q33)."""
+        if not (0 < z_min < z_max and math.isfinite(z_max)):
+            raise InputError("depth range", f"need 0 < z_min < z_max, got ({z_min}, {z_max})")
+        Q = self.rect.Q
+        ds = [(Q[2, 3] / z - Q[3, 3]) / Q[3, 2] for z in (z_min, z_max)]
+        return float(min(ds)), float(max(ds))
+
+    # ---------------------------------------------------------------------------------------
+    def rectify(self, pair: FramePair) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rectified left, right images (uint8 fast path or float32) and the in-view mask."""
+        if not isinstance(pair, FramePair):
+            raise InputError("frame pair", f"expected a FramePair, got {type(pair).__name__}")
+        L, R = np.asarray(pair.left), np.asarray(pair.right)
+        self.calib.check_image_size(L.shape, "left image")
+        self.calib.check_image_size(R.shape, "right image")
+        in_view = self.in_view_left & self.in_view_right
+        if self.mode == "fast" and L.dtype == np.uint8 and R.dtype == np.uint8 and L.ndim == 2 and R.ndim == 2:
+            # uint8 straight through cv2.remap, as a plain OpenCV script would do
+            rl = cv2.remap(L, *self.rect.map_left, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            rr = cv2.remap(R, *self.rect.map_right, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            return rl, rr, in_view
+        gl = as_grey_float("left image", L)
+        gr = as_grey_float("right image", R)
+        method = "linear" if self.mode == "fast" else "spline"
+        rl, rr = self.rect.rectify_pair(gl, gr, method=method)
+        return rl, rr, in_view & np.isfinite(rl) & np.isfinite(rr)
+
+    def _auto_range(self, rl, rr, in_view) -> tuple[float, float]:
+        fl = np.where(in_view, rl, 0).astype(np.float32)
+        fr = np.where(in_view, rr, 0).astype(np.float32)
+        win = cv2.createHanningWindow(fl.shape[::-1], cv2.CV_32F)
+        (sx, sy), _ = cv2.phaseCorrelate(fr, fl, win)  # shift that maps right onto left
+        d = sy if self.rect.vertical else sx
+        return float(d - self.search_px), float(d + self.search_px)
+
+    def __call__(self, pair: FramePair) -> Reconstruction:
+        rl, rr, in_view = self.rectify(pair)
+        d0, d1 = self.min_disparity, self.max_disparity
+        if d0 is None:
+            d0, d1 = self._auto_range(rl, rr, in_view)
+        vertical = self.rect.vertical
+        if vertical:  # epipolar lines along columns: match the transposed pair
+            rl, rr, in_view = rl.T.copy(), rr.T.copy(), in_view.T.copy()
+        res = match(rl, rr, d0, d1, self.mode, in_view=in_view, allow_nan=True, **self.match_kw)
+        if vertical:
+            res = _transpose_result(res)
+        return self.triangulate(res)
+
+    def triangulate(self, res: MatchResult) -> Reconstruction:
+        """Depth map on the unrectified left grid and point cloud (left camera frame) from ``res``."""
+        exact = self.mode != "fast"
+        d_left = sample_rectified(res.disparity_px, self.mx, self.my, exact)
+        xyz, dxyz = reproject(self.mx, self.my, d_left, self.rect)
+        sig_d = sample_rectified(res.sigma_px, self.mx, self.my, exact) if exact else None
+        conf = sample_rectified(res.confidence, self.mx, self.my, exact)
+        bad = ~np.isfinite(d_left)
+        xyz[bad] = np.nan
+        depth_mm = xyz[..., 2].astype(np.float32)
+        if sig_d is not None:
+            sigma_z = (np.abs(dxyz[..., 2]) * sig_d).astype(np.float32)
+        else:
+            sigma_z = np.full(depth_mm.shape, np.nan, np.float32)
+        conf = np.where(bad, 0.0, np.nan_to_num(conf)).astype(np.float32)
+        depth = DepthMap(depth_mm=depth_mm, xyz_mm=xyz.astype(np.float32), sigma_mm=sigma_z, confidence=conf,
+                         meta={"mode": self.mode, "frame": "left camera (unrectified grid)"})
+        if res.grid_disparity_px is not None:
+            # precise: the cloud holds the measured grid points only, triangulated without interpolation
+            gx, gy = np.meshgrid(res.grid_x, res.grid_y)
+            ok = np.isfinite(res.grid_disparity_px)
+            P, dP = reproject(gx[ok], gy[ok], res.grid_disparity_px[ok], self.rect)
+            sig = np.linalg.norm(dP, axis=-1) * res.grid_sigma_px[ok]
+            cloud = PointCloud(P, confidence=res.grid_confidence[ok].astype(np.float64), sigma_mm=sig,
+                               meta={"mode": self.mode, "grid_step_px": float(res.meta.get("step", 0) or 0)})
+        else:
+            ok = ~bad
+            P = xyz[ok]
+            sig = np.full(P.shape[0], np.nan)
+            cloud = PointCloud(P, confidence=conf[ok].astype(np.float64), sigma_mm=sig, meta={"mode": self.mode})
+        return Reconstruction(depth=depth, cloud=cloud, disparity=res, rectification=self.rect,
+                              meta={"mode": self.mode, "min_disparity": res.min_disparity,
+                                    "max_disparity": res.max_disparity})
+
+
+def _transpose_result(r: MatchResult) -> MatchResult:
+    t = lambda a: None if a is None else np.ascontiguousarray(a.T)  # noqa: E731
+    return MatchResult(
+        disparity_px=t(r.disparity_px), confidence=t(r.confidence), sigma_px=t(r.sigma_px),
+        low_confidence_fraction=r.low_confidence_fraction, mode=r.mode, min_disparity=r.min_disparity,
+        max_disparity=r.max_disparity, grid_x=r.grid_y, grid_y=r.grid_x, grid_disparity_px=t(r.grid_disparity_px),
+        grid_confidence=t(r.grid_confidence), grid_sigma_px=t(r.grid_sigma_px), meta=r.meta,
+    )
+
+
+def reconstruct(pair: FramePair, calib: StereoCalibration, mode: str = "precise", **kw) -> Reconstruction:
+    """Reconstruct one calibrated, unrectified frame pair (see :class:`StereoReconstructor` for ``kw``)."""
+    return StereoReconstructor(calib, mode, **kw)(pair)

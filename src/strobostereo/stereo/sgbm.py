@@ -1,0 +1,81 @@
+"""Fast mode: OpenCV semi-global block matching (Hirschmüller, PAMI 30(2) 2008) on a rectified pair.
+
+The search is centred on the expected disparity (``minDisparity``), so toed-in metrology rigs with
+disparities of thousands of px cost no more than a parallel rig. Invalid pixels are NaN:
+SGBM's own left–right consistency check (``disp12MaxDiff``), its uniqueness test and speckle filter
+reject mismatches, and a texture test (predicted noise-limited σ_d, :func:`predicted_sigma_px`)
+rejects textureless regions where SGBM would otherwise propagate an invented disparity.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from strobostereo.core.errors import InputError
+from strobostereo.stereo._validate import predicted_sigma_px, to_uint8_pair
+
+
+def search_range(min_disparity: float, max_disparity: float) -> tuple[int, int]:
+    """OpenCV ``(minDisparity, numDisparities)`` covering [min, max] px; num is a multiple of 16."""
+    if not (math.isfinite(min_disparity) and math.isfinite(max_disparity)):
+        raise InputError("disparity range", "min/max disparity must be finite numbers")
+    if max_disparity <= min_disparity:
+        raise InputError("disparity range", f"max disparity ({max_disparity}) must exceed min disparity ({min_disparity})")
+    d0 = int(math.floor(min_disparity))
+    n = int(math.ceil((max_disparity - d0 + 1) / 16.0)) * 16
+    return d0, max(n, 16)
+
+
+def sgbm_matcher(min_disparity: float, max_disparity: float, block_size: int = 5, channels: int = 1,
+                 three_way: bool = True, uniqueness: int = 10, disp12_max_diff: int = 1,
+                 speckle_window: int = 100, speckle_range: int = 2) -> cv2.StereoSGBM:
+    """An OpenCV StereoSGBM with the usual penalties P1 = 8·cn·b², P2 = 32·cn·b² (OpenCV docs)."""
+    d0, n = search_range(min_disparity, max_disparity)
+    if block_size < 1 or block_size % 2 == 0:
+        raise InputError("block size", f"must be an odd positive number, got {block_size}")
+    return cv2.StereoSGBM.create(
+        minDisparity=d0, numDisparities=n, blockSize=block_size,
+        P1=8 * channels * block_size**2, P2=32 * channels * block_size**2,
+        disp12MaxDiff=disp12_max_diff, uniquenessRatio=uniqueness,
+        speckleWindowSize=speckle_window, speckleRange=speckle_range, preFilterCap=63,
+        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY if three_way else cv2.STEREO_SGBM_MODE_SGBM,
+    )
+
+
+def match_sgbm(left: np.ndarray, right: np.ndarray, min_disparity: float, max_disparity: float,
+               block_size: int = 5, max_sigma_px: float = 0.5, texture_window: int | None = None,
+               three_way: bool = True, matcher: cv2.StereoSGBM | None = None,
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Dense left-view disparity of a rectified pair (left x ↔ right x − d), NaN = invalid.
+
+    Parameters
+    ----------
+    left, right : (H, W) arrays, same size, grey (uint8 used as is; others scaled together).
+    min_disparity, max_disparity : float, px. The search range.
+    block_size : odd int. SGBM matching block.
+    max_sigma_px : float. Pixels whose predicted noise-limited σ_d (√2·σ_n/√SSSIG over a
+        ``texture_window``² window, default 2·block_size+1) exceeds this are textureless → NaN.
+    matcher : a prepared :func:`sgbm_matcher` (reused across frames to save set-up).
+
+    Returns
+    -------
+    disparity_px : (H, W) float32, NaN invalid.
+    confidence : (H, W) float32 in 0..1, texture-based: 1 − σ_pred/max_sigma_px (0 where invalid).
+    """
+    l8, r8 = to_uint8_pair(left, right)
+    if matcher is None:
+        matcher = sgbm_matcher(min_disparity, max_disparity, block_size, three_way=three_way)
+    raw = matcher.compute(l8, r8)
+    d0 = matcher.getMinDisparity()
+    disp = raw.astype(np.float32) * np.float32(1.0 / 16.0)
+    invalid = raw < d0 * 16  # SGBM writes (minDisparity − 1)·16 at rejected pixels
+    win = texture_window or (2 * block_size + 1)
+    sig = predicted_sigma_px(l8, win)
+    conf = np.clip(1.0 - sig / np.float32(max_sigma_px), 0.0, 1.0).astype(np.float32)
+    invalid |= conf <= 0.0
+    disp[invalid] = np.nan
+    conf[invalid] = 0.0
+    return disp, conf

@@ -1,0 +1,70 @@
+import numpy as np
+import pytest
+
+from strobostereo.core.errors import InputError
+from strobostereo.stereo import match
+from strobostereo.stereo.tests._synth import shifted_pair
+
+
+@pytest.fixture(scope="module")
+def pair():
+    return shifted_pair(shape=(150, 200), d0=10.3, noise=0.005, seed=2)
+
+
+def test_fast_mode_sgbm_close_but_coarse(pair):
+    left, right, truth = pair
+    r = match(left, right, 0, 32, mode="fast")
+    assert r.disparity_px.shape == left.shape and r.disparity_px.dtype == np.float32
+    e = (r.disparity_px - truth)[np.isfinite(r.disparity_px)]
+    assert e.size > 0.5 * left.size
+    assert abs(np.median(e)) < 0.3
+    assert np.all(np.isnan(r.sigma_px))
+    assert 0.0 <= r.low_confidence_fraction <= 1.0
+
+
+def test_precise_mode_subpixel(pair):
+    left, right, truth = pair
+    r = match(left, right, 0, 32, mode="precise", subset=31, step=6)
+    gx, gy = np.meshgrid(r.grid_x, r.grid_y)
+    e = r.grid_disparity_px - truth[gy, gx]
+    ok = np.isfinite(e)
+    assert ok.mean() > 0.8
+    assert abs(np.mean(e[ok])) < 0.002
+    assert np.std(e[ok]) < 0.006
+    # the σ estimate tracks the observed scatter (within a factor 1.5)
+    ratio = np.std(e[ok]) / np.median(r.grid_sigma_px[ok])
+    assert 0.66 < ratio < 1.5
+    assert np.all(r.grid_confidence[ok] > 0.9)
+
+
+def test_textureless_region_is_invalid_not_invented(pair):
+    left, right, _ = pair
+    left, right = left.copy(), right.copy()
+    left[40:110, 80:150] = 0.5
+    right[40:110, 70:140] = 0.5
+    for mode in ("fast", "precise"):
+        r = match(left, right, 0, 32, mode=mode)
+        core = r.disparity_px[55:95, 95:135]
+        assert np.isnan(core).mean() > 0.95, mode
+        assert r.low_confidence_fraction > 0.15
+
+
+@pytest.mark.parametrize("bad", ["size", "nan", "inf", "range", "mode"])
+def test_bad_input(pair, bad):
+    left, right, _ = pair
+    kw = dict(min_disparity=0, max_disparity=32, mode="fast")
+    if bad == "size":
+        right = right[:, :-3]
+    elif bad == "nan":
+        left = left.copy()
+        left[3, 4] = np.nan
+    elif bad == "inf":
+        right = right.copy()
+        right[5, 5] = np.inf
+    elif bad == "range":
+        kw["max_disparity"] = -1
+    else:
+        kw["mode"] = "magic"
+    with pytest.raises(InputError) as ei:
+        match(left, right, **kw)
+    assert str(ei.value)

@@ -1,0 +1,81 @@
+"""Triangulation of rectified disparities with the full calibrated model, and σ propagation.
+
+A rectified left pixel (x, y) with disparity d (left x ↔ right x − d, raw rectified px, so the
+principal-point offset ``doffs`` of a ``flags=0`` rectification is inside ``Q``) maps to
+
+    [a, b, c, w]ᵀ = Q · [x, y, d, 1]ᵀ,   X_rect = (a, b, c) / w                (OpenCV reprojectImageTo3D)
+
+and to the left camera frame by X_left = R1ᵀ · X_rect (``R1`` rotates left-camera into rectified
+coordinates). Lens distortion is handled by the rectification maps (seed eqs 4–8), so this is the
+full model, not Z = f·B/d alone. With a, b, c independent of d,
+
+    ∂X/∂d = −X · Q[3, 2] / w                                                 (1-σ: |∂X/∂d|·σ_d)
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from strobostereo.calibration.rectify import Rectification
+from strobostereo.core.camera import StereoCalibration
+
+
+def reproject(x: np.ndarray, y: np.ndarray, d: np.ndarray, rect: Rectification
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Rectified (x, y, d) → points in the **left camera** frame (mm) and ∂X/∂d (mm/px), shape (..., 3)."""
+    Q = rect.Q
+    x = np.asarray(x, np.float64)
+    y = np.asarray(y, np.float64)
+    d = np.asarray(d, np.float64)
+    a = Q[0, 0] * x + Q[0, 1] * y + Q[0, 2] * d + Q[0, 3]
+    b = Q[1, 0] * x + Q[1, 1] * y + Q[1, 2] * d + Q[1, 3]
+    c = Q[2, 0] * x + Q[2, 1] * y + Q[2, 2] * d + Q[2, 3]
+    w = Q[3, 0] * x + Q[3, 1] * y + Q[3, 2] * d + Q[3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        Xr = np.stack([a / w, b / w, c / w], axis=-1)
+        dXr = -Xr * (Q[3, 2] / w)[..., None]
+    R1t = rect.R1.T
+    return Xr @ R1t.T, dXr @ R1t.T  # row-vector form of X_left = R1ᵀ X_rect
+
+
+def left_pixels_in_rectified(calib: StereoCalibration, rect: Rectification) -> tuple[np.ndarray, np.ndarray]:
+    """Where each pixel of the **unrectified** left image lies in the rectified left image (float32 maps)."""
+    w, h = calib.image_size
+    xs, ys = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    pts = np.stack([xs.ravel(), ys.ravel()], axis=-1).reshape(-1, 1, 2)
+    # iterate the inverse distortion to convergence (the default 5 iterations leave ~0.01 px at wide angles)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+    und = cv2.undistortPoints(pts, calib.left.camera_matrix, calib.left.dist_coeffs, R=rect.R1, P=rect.P1,
+                              criteria=crit) if _has_criteria() else \
+        cv2.undistortPoints(pts, calib.left.camera_matrix, calib.left.dist_coeffs, R=rect.R1, P=rect.P1)
+    und = und.reshape(h, w, 2).astype(np.float32)
+    return np.ascontiguousarray(und[..., 0]), np.ascontiguousarray(und[..., 1])
+
+
+_CRIT: bool | None = None
+
+
+def _has_criteria() -> bool:
+    global _CRIT
+    if _CRIT is None:
+        try:
+            cv2.undistortPoints(np.zeros((1, 1, 2)), np.eye(3), np.zeros(5), criteria=(3, 5, 1e-6))
+            _CRIT = True
+        except (cv2.error, TypeError):
+            _CRIT = False
+    return _CRIT
+
+
+def sample_rectified(field: np.ndarray, mx: np.ndarray, my: np.ndarray, exact: bool) -> np.ndarray:
+    """Bilinear sample of a rectified-grid field at (mx, my); NaN if any of the 4 neighbours is NaN.
+
+    ``exact`` uses scipy (true bilinear weights); otherwise cv2.remap, whose weights are quantised
+    to 1/32 px (fine for fast mode, not for sub-0.005 px work).
+    """
+    if exact:
+        return ndimage.map_coordinates(field.astype(np.float64), np.stack([my, mx]), order=1,
+                                       mode="constant", cval=np.nan, prefilter=False).astype(np.float32)
+    return cv2.remap(field.astype(np.float32, copy=False), mx, my, cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
