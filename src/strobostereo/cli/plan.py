@@ -1,3 +1,112 @@
-"""CLI commands of this stage (registered on the shared app)."""
+"""``strobostereo plan``: print a strobe schedule with its blur and exposure budget."""
 
-from strobostereo.cli.app import app  # noqa: F401
+from __future__ import annotations
+
+import json
+from typing import Optional
+
+import typer
+from rich.table import Table
+
+from strobostereo.cli.app import app, console
+from strobostereo.core.errors import InputError
+from strobostereo.strobe import Encoder, InfeasiblePlan, plan_schedule
+
+_OPTION = {
+    "rpm": "--rpm", "images_per_rev (N)": "--images-per-rev", "camera_fps": "--camera-fps",
+    "exposure_us": "--exposure-us", "readout_us": "--readout-us", "led_max_duty": "--led-max-duty",
+    "blur_budget_px": "--blur-px", "part_radius_mm": "--radius-mm", "px_per_mm": "--px-per-mm",
+    "averaging": "--averaging", "phase_deg": "--phase-deg", "min_pulse_us": "--min-pulse-us", "skip": "--skip",
+}
+JSON_KEYS = ("mode", "flash_hz", "delay_s", "revolutions", "frames", "pulse_width_us", "blur_px")
+
+
+def schedule_json(sch) -> dict:
+    """The ``--json`` form: the issue's keys first, then every other field of the schedule."""
+    d = sch.model_dump(mode="json")
+    out = {k: d.pop(k) for k in JSON_KEYS}
+    out.update(d)
+    return out
+
+
+@app.command("plan")
+def plan(
+    rpm: float = typer.Option(..., "--rpm", help="Spindle speed (rev/min), > 0."),
+    images_per_rev: float = typer.Option(..., "--images-per-rev", help="N, images (angles) per revolution: a positive integer."),
+    encoder_lines: int = typer.Option(..., "--encoder-lines", help="Encoder lines per revolution."),
+    camera_fps: float = typer.Option(..., "--camera-fps", help="Cameras' maximum triggered frame rate."),
+    mode: str = typer.Option("phase-shifting", "--mode", help="phase-shifting | phase-locked"),
+    decoding: int = typer.Option(4, "--decoding", help="Quadrature decoding ×1, ×2 or ×4."),
+    exposure_us: Optional[float] = typer.Option(None, "--exposure-us", help="Camera exposure (µs); default: just holds the pulse."),
+    readout_us: Optional[float] = typer.Option(None, "--readout-us", help="Non-overlapped sensor readout (µs)."),
+    blur_px: float = typer.Option(0.5, "--blur-px", help="Blur budget (px) during the pulse."),
+    radius_mm: float = typer.Option(1.5875, "--radius-mm", help="Radius of the imaged surface (mm)."),
+    px_per_mm: Optional[float] = typer.Option(None, "--px-per-mm", help="Image scale on the part (px/mm); default 100, noted."),
+    led_max_duty: float = typer.Option(0.01, "--led-max-duty", help="LED's largest mean duty cycle, (0, 1]."),
+    min_pulse_us: float = typer.Option(1.0, "--min-pulse-us", help="Shortest pulse giving enough light (µs)."),
+    averaging: int = typer.Option(1, "--averaging", help="Frames per angle."),
+    phase_deg: float = typer.Option(0.0, "--phase-deg", help="Angle of the first flash after the index pulse Z."),
+    skip: Optional[int] = typer.Option(None, "--skip", help="Force i, whole revolutions between flashes."),
+    as_json: bool = typer.Option(False, "--json", help="Print the schedule as JSON on stdout."),
+) -> None:
+    """Plan strobe flashes and camera triggers (seed §3.3, eqs 9–11 re-derived; docs/strobe_timing.md)."""
+    if mode not in ("phase-shifting", "phase-locked"):
+        raise InputError("--mode", f"must be phase-shifting or phase-locked, got {mode!r}")
+    try:
+        enc = Encoder(lines=encoder_lines, decoding=decoding)
+    except InputError as e:
+        raise InputError("--encoder-lines" if "lines" in e.what else "--decoding", e.problem) from None
+    try:
+        sch = plan_schedule(
+            rpm=rpm, images_per_rev=images_per_rev, encoder=enc, camera_fps=camera_fps, mode=mode,
+            exposure_us=exposure_us, readout_us=readout_us, led_max_duty=led_max_duty,
+            blur_budget_px=blur_px, part_radius_mm=radius_mm, px_per_mm=px_per_mm, averaging=averaging,
+            phase_deg=phase_deg, min_pulse_us=min_pulse_us, skip=skip,
+        )
+    except InfeasiblePlan:
+        raise
+    except InputError as e:
+        # name the option the user typed, not the Python parameter
+        raise InputError(_OPTION.get(e.what, e.what), e.problem) from None
+    if as_json:
+        typer.echo(json.dumps(schedule_json(sch), indent=2))
+        return
+
+    summary = Table(title=f"{sch.mode} schedule — {sch.rpm:g} RPM, N = {sch.images_per_rev}, {sch.counts_per_rev} counts/rev")
+    summary.add_column("quantity")
+    summary.add_column("value", justify="right")
+    rows = [
+        ("spindle frequency f_s", f"{sch.spindle_hz:.6g} Hz"),
+        ("flash frequency F", f"{sch.flash_hz:.6g} Hz"),
+        ("flash period 1/F", f"{sch.flash_period_s * 1e3:.6g} ms"),
+        ("whole revolutions skipped i", f"{sch.skip_revolutions}"),
+        ("per-flash delay T (eq B)", f"{sch.delay_s * 1e3:.6g} ms"),
+        ("apparent rotation f_s − iF", f"{sch.apparent_hz:.6g} Hz"),
+        ("first flash after index Z", f"{sch.index_delay_s * 1e3:.6g} ms"),
+        ("frames", f"{len(sch.frames)}"),
+        ("revolutions / duration", f"{sch.revolutions} / {sch.duration_s:.4g} s"),
+        ("min frame interval (camera, duty)", f"{sch.min_frame_interval_s * 1e3:.4g} ms"),
+        ("pulse width", f"{sch.pulse_width_us:.4g} µs (blur-limited max {sch.max_pulse_us:.4g} µs)"),
+        ("blur", f"{sch.blur_px:.3g} px (budget {sch.blur_budget_px:g} px)"),
+        ("surface speed ω·r", f"{sch.surface_speed_mm_s:.4g} mm/s at {sch.px_per_mm:g} px/mm"),
+        ("pulse width ratio τ·f_s", f"{sch.pulse_width_ratio:.3g} rev ({sch.pulse_angle_deg:.3g}°)"),
+        ("LED duty τ·F", f"{sch.duty:.3g} (max {sch.led_max_duty:g})"),
+        ("exposure / readout", f"{sch.exposure_us:.4g} µs / {sch.readout_us:.4g} µs"),
+        ("camera lead", f"{sch.camera_lead_counts} counts ({sch.camera_lead_us:.4g} µs)"),
+        ("encoder quantisation", f"≤ {sch.quantisation_error_deg:.3g}° ({sch.quantisation_error_counts:.3g} counts)"),
+    ]
+    for r in rows:
+        summary.add_row(*r)
+    console.print(summary)
+
+    frames = Table(title="flashes (encoder-position form)")
+    for col in ("k", "angle °", "count", "revolution", "time s", "camera trigger"):
+        frames.add_column(col, justify="right")
+    for f in sch.frames:
+        frames.add_row(
+            str(f.index), f"{f.angle_deg:.4f}", str(f.encoder_count), str(f.revolution), f"{f.time_s:.6f}",
+            f"{f.camera_trigger_count} @ rev {f.camera_trigger_revolution}",
+        )
+    console.print(frames)
+    for n in sch.notes:
+        console.print(f"• {n}", highlight=False)

@@ -1,0 +1,481 @@
+r"""Strobe timing planner: when to flash the LED and trigger both cameras (seed §3.3, eqs 9–11).
+
+Derivation (first principles; the seed's printed eq 11 is not dimensionally consistent)
+-------------------------------------------------------------------------------------------
+Spindle frequency :math:`f_s = \mathrm{RPM}/60` (Hz), period :math:`T_s = 1/f_s`. Angles are
+measured from the encoder index pulse Z (count 0). A flash at time :math:`t` sees the part at
+angle :math:`\theta = 360°\,(f_s t \bmod 1)`.
+
+*Phase-locked.* Flashing every :math:`i`-th revolution, :math:`F = f_s / i`, shows the same angle
+every time: the part looks frozen (seed: "F equal to the spindle rotary frequency", :math:`i = 1`).
+:math:`i` is the smallest whole number of revolutions the camera (and LED duty) can keep up with.
+
+*Phase-shifting.* Each flash lands :math:`\Delta\theta = 360°/N` later in phase than the one before,
+after :math:`i` whole revolutions, so the flash period is
+
+.. math:: \frac{1}{F} = \frac{i}{f_s} + \frac{1}{N f_s} = \frac{iN + 1}{N f_s}
+          \quad\Longleftrightarrow\quad F = \frac{N f_s}{iN + 1}.                      \tag{A}
+
+The per-flash delay beyond :math:`i` whole revolutions (the seed's :math:`T`) is
+
+.. math:: T = \frac{1}{F} - \frac{i}{f_s} = \frac{1}{N f_s} = \frac{60}{N\,\mathrm{RPM}}. \tag{B}
+
+The apparent (aliased) rotation frequency is :math:`f_a = f_s - iF = F/N = f_s/(iN+1)`, so
+:math:`N` flashes (:math:`N/F` seconds, :math:`iN + 1` spindle revolutions) make exactly one
+apparent revolution, and :math:`N = F/(f_s - iF)`.
+
+*Mapping onto the seed.* Eq 10, :math:`1/F + T = i\,60/\mathrm{RPM}`, is (A)–(B) with the opposite
+sign of :math:`T` (a flash that *leads* by :math:`|T|`, i.e. backward apparent rotation).
+Eq 9, :math:`N = \mathrm{RPM}/(\mathrm{RPM} - 60F)`, is :math:`f_s/(f_s - F)`: for :math:`i = 1`
+that is the number of *spindle revolutions* per apparent revolution, :math:`iN + 1`, not the number
+of images (it counts one too many). Eq 11 as printed,
+:math:`t = i\,60/\mathrm{RPM} - 60/(\mathrm{RPM} - N/\mathrm{RPM})`, subtracts 1/rpm from rpm; from
+eqs 9–10 it was meant to read :math:`t = i\,60/\mathrm{RPM} - 60/(\mathrm{RPM} - \mathrm{RPM}/N)`,
+and with the image count corrected it reads :math:`T = 60/(N\,\mathrm{RPM})` for every :math:`i`
+(eq B), :math:`-60/(N\,\mathrm{RPM})` in the seed's sign.
+
+*Encoder-position form.* The controller fires at count :math:`c_k` in revolution :math:`r_k`
+(revolutions counted from the first index pulse after arming). Flash :math:`k = mN + j` (repeat
+:math:`m`, angle :math:`j`) is at spindle position :math:`u_k = \varphi_0/360 + j/N + k i + m`
+revolutions (phase-shifting) or :math:`\varphi_0/360 + j/N + k i` (phase-locked, blocks of
+repeats). Its integer part is exact; the fraction is rounded to the nearest count,
+:math:`Q_k = \mathrm{round}(C(\varphi_0/360 + j/N)) + (ki + m)C`, :math:`r_k = \lfloor Q_k/C
+\rfloor`, :math:`c_k = Q_k \bmod C`. Both forms give the same flash to within half a count,
+:math:`|t_k - Q_k/(C f_s)| \le 1/(2 C f_s)`, and every angle is within
+:math:`180°/C` of uniform.
+
+*Pulse width and blur.* A surface point at radius :math:`r` moves at :math:`v = \omega r = 2\pi f_s r`
+(mm/s), i.e. :math:`v\,s` px/s at :math:`s` px/mm, so a pulse :math:`\tau` smears it over
+:math:`b = 2\pi f_s r s \tau` px. The blur budget :math:`b_{max}` gives
+:math:`\tau_{max} = b_{max}/(2\pi f_s r s)`, and :math:`\tau f_s = b_{max}/(2\pi r s)` is the
+seed's "pulse width ratio" (pulse width as a fraction of the spindle period): constant angular
+blur, so the recommended pulse scales as 1/RPM. The LED's mean duty is :math:`\tau F \le D_{max}`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from strobostereo.core.errors import InputError
+from strobostereo.strobe.encoder import Encoder, _positive_int
+
+Mode = Literal["phase-shifting", "phase-locked"]
+MODES = ("phase-shifting", "phase-locked")
+
+#: Assumed image scale when the caller gives none (10 µm per px on the part); always reported.
+DEFAULT_PX_PER_MM = 100.0
+_EPS = 1e-9
+
+
+class InfeasiblePlan(InputError):
+    """A plan that cannot be met, with the reason and the nearest feasible settings.
+
+    ``suggestions`` maps a setting (e.g. ``"rpm"``, ``"blur_budget_px"``) to a value that would
+    make the plan feasible, all else unchanged.
+    """
+
+    def __init__(self, what: str, problem: str, suggestions: dict | None = None):
+        self.suggestions = dict(suggestions or {})
+        if self.suggestions:
+            tips = "; ".join(f"{k} {_fmt(v)}" for k, v in self.suggestions.items())
+            problem = f"{problem} — nearest feasible: {tips}"
+        super().__init__(what, problem)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, str):
+        return v
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+class Flash(BaseModel):
+    """One flash (LED pulse + both camera triggers) of a schedule.
+
+    ``angle_deg`` is the angle of ``encoder_count`` (what the hardware realises); ``target_angle_deg``
+    is the ideal uniform angle; their difference is the encoder quantisation error (≤ ½ count).
+    ``time_s`` is when the encoder reaches the count at nominal speed, from the first index pulse.
+    """
+
+    model_config = ConfigDict(frozen=True)
+
+    index: int
+    angle_deg: float
+    encoder_count: int
+    revolution: int
+    time_s: float
+    target_angle_deg: float = 0.0
+    angle_index: int = 0  # j: which of the N angles
+    repeat: int = 0  # m: which averaging repeat
+    camera_trigger_count: int = 0  # count at which both cameras are triggered (camera_lead_counts earlier)
+    camera_trigger_revolution: int = 0
+
+
+class Schedule(BaseModel):
+    """A strobe schedule in both forms: frequency-offset (``flash_hz``, ``delay_s``) and encoder
+    position (``frames[k].encoder_count`` in ``frames[k].revolution``). See module docstring."""
+
+    model_config = ConfigDict(frozen=True)
+
+    mode: Mode
+    flash_hz: float  # F (eq A); within an angle block for phase-locked
+    delay_s: float  # T = 1/F − i/f_s (eq B): 0 for phase-locked
+    revolutions: int  # spindle revolutions the schedule occupies: revolution of the last flash + 1
+    frames: list[Flash]
+    pulse_width_us: float
+    blur_px: float
+    counts_per_rev: int
+
+    # inputs, echoed
+    rpm: float
+    images_per_rev: int
+    averaging: int
+    phase_deg: float
+    camera_fps: float
+    encoder: Encoder
+    led_max_duty: float
+    blur_budget_px: float
+    part_radius_mm: float
+    px_per_mm: float
+
+    # derived timing
+    spindle_hz: float
+    skip_revolutions: int  # i
+    flash_period_s: float  # 1/F
+    apparent_hz: float  # f_s − iF (phase-shifting); 0 for phase-locked (frozen)
+    cycle_revolutions: int  # spindle revolutions per apparent revolution (iN+1) / per block step
+    index_delay_s: float  # first flash after the index pulse Z: φ0 / (360 f_s)
+    start_revolution: int  # revolution of the first flash (1 when the camera lead crosses Z)
+    duration_s: float  # from the first index pulse to the end of the last pulse
+    min_frame_interval_s: float  # what the camera and LED duty allow
+    camera_limited: bool
+
+    # exposure budget
+    exposure_us: float
+    readout_us: float
+    camera_lead_us: float  # cameras triggered this long before the LED (≥ trigger margin)
+    camera_lead_counts: int
+    duty: float  # τ F
+    surface_speed_mm_s: float  # ω r
+    max_pulse_us: float  # longest pulse inside the blur budget
+    min_pulse_us: float
+    pulse_width_ratio: float  # τ f_s, the seed's pulse width ratio (fraction of a revolution)
+    pulse_angle_deg: float  # angle swept during the pulse
+    quantisation_error_deg: float  # max |angle − target| over the frames
+    quantisation_error_counts: float
+    notes: list[str] = Field(default_factory=list)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.frames)
+
+    def frequency_form_times(self) -> list[float]:
+        """Ideal flash times (s from the first index pulse) of the frequency-offset form:
+        ``(start_revolution + φ0/360)/f_s + k/F`` for phase-shifting (eq A); phase-locked adds the
+        1/N-revolution step between angle blocks. ``frames[k].time_s`` (the encoder form) agrees
+        to within half a count, ``1/(2 C f_s)``."""
+        fs = self.spindle_hz
+        out = []
+        for f in self.frames:
+            j, k = f.angle_index, f.index
+            if self.mode == "phase-shifting":
+                out.append(self.start_revolution / fs + self.index_delay_s + k / self.flash_hz)
+                continue
+            u = self.start_revolution + self.phase_deg / 360.0 + j / self.images_per_rev + k * self.skip_revolutions
+            out.append(u / fs)
+        return out
+
+
+def _finite_pos(what: str, v, allow_zero: bool = False) -> float:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise InputError(what, f"must be a number, got {v!r}") from None
+    if not math.isfinite(f) or f < 0 or (f == 0 and not allow_zero):
+        raise InputError(what, f"must be a finite number {'≥' if allow_zero else '>'} 0, got {v!r}")
+    return f
+
+
+def blur_px(rpm: float, pulse_width_us: float, part_radius_mm: float, px_per_mm: float) -> float:
+    """Motion blur in px of a surface point during one pulse: ``2π f_s r s τ`` (module docstring)."""
+    return 2 * math.pi * (rpm / 60.0) * part_radius_mm * px_per_mm * pulse_width_us * 1e-6
+
+
+def max_pulse_width_us(rpm: float, blur_budget_px: float, part_radius_mm: float, px_per_mm: float) -> float:
+    """Longest pulse that keeps the blur within ``blur_budget_px``: ``b / (2π f_s r s)``, in µs."""
+    return blur_budget_px / (2 * math.pi * (rpm / 60.0) * part_radius_mm * px_per_mm) * 1e6
+
+
+def phase_shift_flash_hz(rpm: float, images_per_rev: int, skip: int) -> float:
+    """Flash frequency of a phase-shifting schedule, ``F = N f_s / (iN + 1)`` (eq A)."""
+    return images_per_rev * (rpm / 60.0) / (skip * images_per_rev + 1)
+
+
+def plan_schedule(
+    rpm: float,
+    images_per_rev: int,
+    encoder: Encoder,
+    camera_fps: float,
+    mode: Mode = "phase-shifting",
+    exposure_us: float | None = None,
+    readout_us: float | None = None,
+    led_max_duty: float = 0.01,
+    blur_budget_px: float = 0.5,
+    part_radius_mm: float = 1.5875,
+    px_per_mm: float | None = None,
+    averaging: int = 1,
+    phase_deg: float = 0.0,
+    *,
+    min_pulse_us: float = 1.0,
+    trigger_margin_us: float = 10.0,
+    skip: int | None = None,
+) -> Schedule:
+    """Plan when to flash the LED and trigger both cameras (seed §3.3, eqs 9–11 as re-derived in
+    this module's docstring).
+
+    Parameters
+    ----------
+    rpm : float
+        Spindle speed, > 0.
+    images_per_rev : int
+        N, angles per revolution (a positive whole number). Phase-shifting visits the N angles
+        ``phase_deg + 360 j / N``; phase-locked holds each of them in turn (N = 1: one angle).
+    encoder : Encoder
+        Lines and ×1/×2/×4 decoding; the index pulse Z is count 0.
+    camera_fps : float
+        The cameras' maximum frame rate (triggered): frames are ≥ ``1/camera_fps`` apart.
+    mode : {"phase-shifting", "phase-locked"}
+    exposure_us, readout_us : float, optional
+        Camera exposure (default: just long enough to hold the pulse with the trigger margins) and
+        non-overlapped readout time (default 0); frames are also ≥ exposure + readout apart.
+    led_max_duty : float
+        Largest mean LED duty cycle ``τ F`` allowed, in (0, 1].
+    blur_budget_px : float
+        Largest motion blur of a surface point during the pulse, in px.
+    part_radius_mm, px_per_mm : float
+        Radius of the imaged surface and image scale on it (default 100 px/mm, noted in ``notes``).
+    averaging : int
+        Frames per angle (the seed averaged 5 in phase-locked mode).
+    phase_deg : float
+        Angle of the first flash after the index pulse Z.
+    min_pulse_us : float
+        Shortest pulse giving enough light (brightness requirement) and that the driver can make.
+    trigger_margin_us : float
+        Camera trigger latency/jitter allowance before and after the pulse.
+    skip : int, optional
+        Force i (whole revolutions between flashes); default the smallest the camera allows.
+
+    Returns
+    -------
+    Schedule
+
+    Raises
+    ------
+    InputError
+        Bad input (RPM ≤ 0, non-integer N, …).
+    InfeasiblePlan
+        The plan cannot be met; the message and ``suggestions`` give the nearest feasible settings.
+    """
+    # ---- validate ---------------------------------------------------------------------------
+    rpm = _finite_pos("rpm", rpm)
+    N = _positive_int("images_per_rev (N)", images_per_rev)
+    if not isinstance(encoder, Encoder):
+        raise InputError("encoder", f"must be an Encoder(lines=…, decoding=…), got {type(encoder).__name__}")
+    fps = _finite_pos("camera_fps", camera_fps)
+    if mode not in MODES:
+        raise InputError("mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
+    exp_given = exposure_us is not None
+    if exp_given:
+        exposure_us = _finite_pos("exposure_us", exposure_us)
+    readout_us = 0.0 if readout_us is None else _finite_pos("readout_us", readout_us, allow_zero=True)
+    duty_max = _finite_pos("led_max_duty", led_max_duty)
+    if duty_max > 1:
+        raise InputError("led_max_duty", f"is a fraction in (0, 1], got {led_max_duty!r}")
+    budget = _finite_pos("blur_budget_px", blur_budget_px)
+    radius = _finite_pos("part_radius_mm", part_radius_mm)
+    notes: list[str] = []
+    if px_per_mm is None:
+        px_per_mm = DEFAULT_PX_PER_MM
+        notes.append(f"px_per_mm not given: assumed {DEFAULT_PX_PER_MM:g} px/mm on the part; pass the calibrated scale")
+    scale = _finite_pos("px_per_mm", px_per_mm)
+    avg = _positive_int("averaging", averaging)
+    try:
+        phase = float(phase_deg)
+    except (TypeError, ValueError):
+        raise InputError("phase_deg", f"must be a number, got {phase_deg!r}") from None
+    if not math.isfinite(phase):
+        raise InputError("phase_deg", f"must be finite, got {phase_deg!r}")
+    phase %= 360.0
+    tau_lo = _finite_pos("min_pulse_us", min_pulse_us) * 1e-6
+    margin = _finite_pos("trigger_margin_us", trigger_margin_us, allow_zero=True) * 1e-6
+    if skip is not None:
+        skip = int(_finite_pos("skip", skip, allow_zero=True)) if float(skip).is_integer() else None
+        if skip is None:
+            raise InputError("skip", "must be a whole number of revolutions")
+        if mode == "phase-locked" and skip < 1:
+            raise InputError("skip", "phase-locked flashes need at least 1 revolution between them")
+
+    C = encoder.counts_per_rev
+    if C < N:
+        raise InfeasiblePlan(
+            "encoder", f"{C} counts per revolution cannot resolve {N} distinct angles",
+            {"decoding": 4, "encoder lines ≥": math.ceil(N / encoder.decoding)} if encoder.decoding < 4 and C * 4 // encoder.decoding >= N
+            else {"encoder lines ≥": math.ceil(N / encoder.decoding)},
+        )
+
+    fs = rpm / 60.0
+    v_mm_s = 2 * math.pi * fs * radius
+    tau_blur = budget / (v_mm_s * scale)
+    # cameras are triggered a whole number of counts before the LED so the exposure holds the pulse
+    lead_counts = math.ceil(margin * C * fs - _EPS) if margin > 0 else 0
+    lead_s = lead_counts / (C * fs)
+
+    # ---- pulse width: blur (and exposure) bound it above, brightness below -------------------
+    tau_hi, why_hi = tau_blur, "blur budget"
+    if exp_given:
+        tau_exp = exposure_us * 1e-6 - lead_s - margin
+        if tau_exp < tau_hi:
+            tau_hi, why_hi = tau_exp, "exposure"
+    if tau_hi < tau_lo * (1 - 1e-9):
+        sug: dict = {}
+        if why_hi == "blur budget":
+            sug["rpm ≤"] = rpm * tau_blur / tau_lo
+            sug["blur budget (px) ≥"] = blur_px(rpm, tau_lo * 1e6, radius, scale)
+            sug["px per mm ≤"] = scale * tau_blur / tau_lo
+            sug["min pulse (µs) ≤"] = tau_blur * 1e6
+            problem = (
+                f"a {tau_lo * 1e6:.4g} µs pulse (needed for brightness) blurs {blur_px(rpm, tau_lo * 1e6, radius, scale):.3g} px "
+                f"at {rpm:g} RPM (surface speed {v_mm_s:.4g} mm/s, {scale:g} px/mm), over the {budget:g} px budget "
+                f"(longest pulse {tau_blur * 1e6:.4g} µs)"
+            )
+        else:
+            sug["exposure (µs) ≥"] = (tau_lo + lead_s + margin) * 1e6
+            problem = (
+                f"exposure {exposure_us:g} µs cannot hold a {tau_lo * 1e6:.4g} µs pulse plus the "
+                f"{lead_s * 1e6:.4g} µs camera lead and {margin * 1e6:.4g} µs margin"
+            )
+        raise InfeasiblePlan("pulse width", problem, sug)
+
+    t_cam0 = 1.0 / fps
+    if exp_given:
+        t_cam0 = max(t_cam0, (exposure_us + readout_us) * 1e-6)
+    # As bright as the blur budget allows, but not so long that the LED duty would slow the flashes
+    # below what the camera allows, and never below the brightness floor.
+    tau = max(tau_lo, min(tau_hi, duty_max * t_cam0))
+    exp_s = exposure_us * 1e-6 if exp_given else lead_s + tau + margin
+    t_cam = max(1.0 / fps, exp_s + readout_us * 1e-6)
+    t_duty = tau / duty_max
+    t_min = max(t_cam, t_duty)
+
+    # ---- skip i and the frame positions --------------------------------------------------------
+    if mode == "phase-shifting":
+        i_min = max(0, math.ceil(t_min * fs - 1.0 / N - _EPS))
+        while (i_min + 1.0 / N) / fs < t_min * (1 - 1e-12):
+            i_min += 1
+        period_revs = lambda i: i + 1.0 / N  # noqa: E731
+    else:
+        i_min = max(1, math.ceil(t_min * fs - _EPS))
+        while i_min / fs < t_min * (1 - 1e-12):
+            i_min += 1
+        period_revs = lambda i: float(i)  # noqa: E731
+    if skip is not None:
+        if skip < i_min:
+            raise InfeasiblePlan(
+                "skip", f"flashes {period_revs(skip):.4g} revolutions apart ({period_revs(skip) / fs * 1e3:.4g} ms) "
+                f"are closer than the {t_min * 1e3:.4g} ms the camera/LED allow", {"skip ≥": i_min},
+            )
+        i = skip
+    else:
+        i = i_min
+    period = period_revs(i) / fs
+    F = 1.0 / period
+
+    base = [math.floor(C * (phase / 360.0 + j / N) + 0.5) for j in range(N)]  # round half up
+    start_rev = 0
+    if base[0] - lead_counts < 0:
+        # the first camera trigger would precede the index pulse: start one revolution later
+        start_rev = 1
+        base = [b + C for b in base]
+    frames: list[Flash] = []
+    qmax = 0.0
+    n_frames = N * avg
+    for k in range(n_frames):
+        if mode == "phase-shifting":
+            m, j = divmod(k, N)
+            Q = base[j] + (k * i + m) * C
+        else:
+            j, m = divmod(k, avg)
+            Q = base[j] + k * i * C
+        r, c = divmod(Q, C)
+        target = (phase + 360.0 * j / N) % 360.0
+        ang = c * 360.0 / C
+        err = (ang - target + 180.0) % 360.0 - 180.0
+        qmax = max(qmax, abs(err))
+        rc, cc = divmod(Q - lead_counts, C)
+        frames.append(Flash(
+            index=k, angle_deg=ang, encoder_count=c, revolution=r, time_s=Q / (C * fs),
+            target_angle_deg=target, angle_index=j, repeat=m,
+            camera_trigger_count=cc, camera_trigger_revolution=rc,
+        ))
+
+    revolutions = frames[-1].revolution + 1
+    duration = frames[-1].time_s + tau
+    if mode == "phase-shifting":
+        delay = 1.0 / (N * fs)
+        apparent = fs / (i * N + 1)  # = f_s − iF = F/N, written without the cancellation
+        cycle = i * N + 1
+    else:
+        delay = 0.0
+        apparent = 0.0
+        cycle = i
+    b = blur_px(rpm, tau * 1e6, radius, scale)
+
+    # ---- explanations ------------------------------------------------------------------------
+    revs_per_frame = t_min * fs
+    limiter = "camera" if t_cam >= t_duty else f"LED duty ≤ {duty_max:g}"
+    camera_limited = (mode == "phase-shifting" and i > 0) or (mode == "phase-locked" and i > 1)
+    if camera_limited and skip is None:
+        what = f"{fps:g} fps" if limiter == "camera" else limiter
+        step = f"{i} + 1/{N}" if mode == "phase-shifting" else f"{i}"
+        notes.append(
+            f"{limiter}-limited: at {rpm:g} RPM ({fs:.4g} rev/s) {what} allows one frame per ≥ {t_min * 1e3:.4g} ms "
+            f"= {revs_per_frame:.4g} revolutions, so flashes are {step} revolutions apart "
+            f"(F = {F:.6g} Hz); {n_frames} frames span {revolutions} revolutions ({duration:.4g} s)"
+            + (f"; one apparent revolution takes {cycle} spindle revolutions ({cycle / fs:.4g} s)" if mode == "phase-shifting" else "")
+        )
+    if mode == "phase-shifting" and i == 0:
+        notes.append(f"the camera keeps up with all {N} angles in one revolution: F = N f_s = {F:.6g} Hz (no stroboscopic slow motion)")
+    if C % N:
+        notes.append(
+            f"{C} counts per revolution is not a multiple of N = {N}: angles are uniform to ±½ count "
+            f"(largest error {qmax:.3g}° = {qmax / (360.0 / C):.3g} counts)"
+        )
+    notes.append(
+        f"pulse {tau * 1e6:.4g} µs (≤ {tau_blur * 1e6:.4g} µs for {budget:g} px blur at {v_mm_s:.4g} mm/s surface speed): "
+        f"blur {b:.3g} px, pulse width ratio {tau * fs:.3g} of a revolution, duty {tau * F:.3g} (max {duty_max:g}), "
+        f"light {tau / tau_lo:.3g}× the {tau_lo * 1e6:.4g} µs minimum"
+    )
+    if tau < tau_hi * (1 - 1e-9) and tau > tau_lo:
+        notes.append(
+            f"pulse shortened from {tau_hi * 1e6:.4g} µs so the LED duty ≤ {duty_max:g} does not slow the flashes "
+            f"below the camera's rate; a {tau_hi * 1e6:.4g} µs pulse would need frames ≥ {tau_hi / duty_max * 1e3:.4g} ms apart"
+        )
+
+    return Schedule(
+        mode=mode, flash_hz=F, delay_s=delay, revolutions=revolutions, frames=frames,
+        pulse_width_us=tau * 1e6, blur_px=b, counts_per_rev=C,
+        rpm=rpm, images_per_rev=N, averaging=avg, phase_deg=phase, camera_fps=fps, encoder=encoder,
+        led_max_duty=duty_max, blur_budget_px=budget, part_radius_mm=radius, px_per_mm=scale,
+        spindle_hz=fs, skip_revolutions=i, flash_period_s=period, apparent_hz=apparent,
+        cycle_revolutions=cycle, index_delay_s=phase / 360.0 / fs, start_revolution=start_rev, duration_s=duration,
+        min_frame_interval_s=t_min, camera_limited=camera_limited,
+        exposure_us=exp_s * 1e6, readout_us=readout_us, camera_lead_us=lead_s * 1e6,
+        camera_lead_counts=lead_counts, duty=tau * F, surface_speed_mm_s=v_mm_s,
+        max_pulse_us=tau_blur * 1e6, min_pulse_us=tau_lo * 1e6, pulse_width_ratio=tau * fs,
+        pulse_angle_deg=360.0 * tau * fs, quantisation_error_deg=qmax,
+        quantisation_error_counts=qmax / (360.0 / C), notes=notes,
+    )

@@ -1,0 +1,262 @@
+"""Timing planner: property-based checks of the derived relations (module docstring of planner.py)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from strobostereo.core.errors import InputError
+from strobostereo.strobe import Encoder, InfeasiblePlan, Schedule, blur_px, plan_schedule
+
+FAST = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+rpms = st.floats(min_value=1.0, max_value=30000.0, allow_nan=False)
+Ns = st.integers(min_value=1, max_value=72)
+lines = st.integers(min_value=72, max_value=20000)
+decodings = st.sampled_from([1, 2, 4])
+fpss = st.floats(min_value=1.0, max_value=2000.0)
+phases = st.floats(min_value=-720.0, max_value=720.0, allow_nan=False)
+modes = st.sampled_from(["phase-shifting", "phase-locked"])
+
+
+def _plan(rpm, N, ln, dec, fps, mode="phase-shifting", phase=0.0, avg=1, **kw):
+    # a blur budget wide enough that the brightness floor never binds in these sweeps
+    kw.setdefault("blur_budget_px", 1e3)
+    return plan_schedule(rpm=rpm, images_per_rev=N, encoder=Encoder(lines=ln, decoding=dec), camera_fps=fps,
+                         mode=mode, phase_deg=phase, averaging=avg, px_per_mm=100.0, **kw)
+
+
+@FAST
+@given(rpms, Ns, lines, decodings, fpss, phases)
+def test_frequency_and_encoder_forms_are_equivalent(rpm, N, ln, dec, fps, phase):
+    s = _plan(rpm, N, ln, dec, fps, phase=phase, avg=2)
+    C, fs = s.counts_per_rev, s.spindle_hz
+    # eq A: 1/F = (i + 1/N)/f_s, eq B: T = 1/(N f_s), and f_a = f_s − iF = F/N
+    assert s.flash_period_s == pytest.approx((s.skip_revolutions + 1 / N) / fs, rel=1e-12)
+    assert s.delay_s == pytest.approx(1 / (N * fs), rel=1e-12)
+    assert s.delay_s == pytest.approx(1 / s.flash_hz - s.skip_revolutions / fs, rel=1e-6, abs=1e-15)
+    assert s.apparent_hz == pytest.approx(s.flash_hz / N, rel=1e-9)
+    # frequency form t_k = (r_0 + φ0/360)/f_s + k/F against the encoder form Q_k/(C f_s)
+    tol = 0.5 / (C * fs)
+    for f, t_freq in zip(s.frames, s.frequency_form_times()):
+        t_direct = (s.start_revolution + (phase % 360) / 360) / fs + f.index / s.flash_hz
+        assert t_freq == pytest.approx(t_direct, rel=1e-12)
+        assert abs(t_freq - f.time_s) <= tol * (1 + 1e-6) + 1e-12 * t_freq
+        assert f.time_s == pytest.approx((f.revolution + f.encoder_count / C) / fs, rel=1e-12)
+
+
+@FAST
+@given(rpms, Ns, lines, decodings, fpss, phases, st.integers(1, 4))
+def test_phase_locked_forms_are_equivalent(rpm, N, ln, dec, fps, phase, avg):
+    s = _plan(rpm, N, ln, dec, fps, mode="phase-locked", phase=phase, avg=avg)
+    C, fs = s.counts_per_rev, s.spindle_hz
+    assert s.flash_hz == pytest.approx(fs / s.skip_revolutions, rel=1e-12)
+    for f, t_freq in zip(s.frames, s.frequency_form_times()):
+        assert abs(t_freq - f.time_s) <= 0.5 / (C * fs) * (1 + 1e-6) + 1e-12 * t_freq
+    # within an angle block the count is fixed and the flashes are exactly i revolutions apart
+    for a, b in zip(s.frames, s.frames[1:]):
+        if a.angle_index == b.angle_index:
+            assert a.encoder_count == b.encoder_count and b.revolution - a.revolution == s.skip_revolutions
+
+
+@FAST
+@given(rpms, Ns, lines, decodings, fpss)
+def test_n_flashes_make_one_apparent_revolution(rpm, N, ln, dec, fps):
+    s = _plan(rpm, N, ln, dec, fps, avg=2)
+    i = s.skip_revolutions
+    # N flash periods = iN + 1 spindle revolutions = exactly one apparent revolution
+    assert N * s.flash_period_s * s.apparent_hz == pytest.approx(1.0, rel=1e-12)
+    assert s.spindle_hz - i * s.flash_hz == pytest.approx(s.apparent_hz, rel=1e-8)
+    assert N * s.flash_period_s * s.spindle_hz == pytest.approx(s.cycle_revolutions, rel=1e-12)
+    assert s.cycle_revolutions == i * N + 1
+    # in counts, exactly: flash N is (iN + 1) revolutions after flash 0, and the N steps beyond the
+    # i whole revolutions each add up to one (apparent) revolution
+    C = s.counts_per_rev
+    q = [f.revolution * C + f.encoder_count for f in s.frames]
+    assert q[N] - q[0] == C * (i * N + 1)
+    assert sum(q[k + 1] - q[k] - i * C for k in range(N)) == C
+    assert all(q[k + 1] - q[k] - i * C > 0 for k in range(N))  # each step forward: the part turns slowly forward
+
+
+@FAST
+@given(rpms, Ns, lines, decodings, fpss, phases, modes)
+def test_angles_uniform_to_encoder_resolution(rpm, N, ln, dec, fps, phase, mode):
+    s = _plan(rpm, N, ln, dec, fps, mode=mode, phase=phase)
+    C = s.counts_per_rev
+    half = 180.0 / C
+    assert len({f.angle_index for f in s.frames}) == N
+    for f in s.frames:
+        target = (phase % 360.0 + 360.0 * f.angle_index / N) % 360.0
+        err = (f.angle_deg - target + 180.0) % 360.0 - 180.0
+        assert abs(err) <= half * (1 + 1e-9)
+        assert f.angle_deg == pytest.approx(f.encoder_count * 360.0 / C, abs=1e-9)
+        assert 0 <= f.encoder_count < C
+    assert s.quantisation_error_deg <= half * (1 + 1e-9)
+    assert s.quantisation_error_counts <= 0.5 + 1e-9
+    if C % N == 0:
+        steps = {(f.encoder_count - s.frames[0].encoder_count) % C for f in s.frames}
+        assert steps == {(j * C // N) for j in range(N)}
+
+
+@FAST
+@given(rpms, Ns, lines, decodings, fpss, modes, st.integers(1, 5),
+       st.floats(1e-4, 1.0), st.one_of(st.none(), st.floats(50, 5e4)), st.floats(0, 5e4))
+def test_camera_interval_and_duty_always_respected(rpm, N, ln, dec, fps, mode, avg, duty, exp, readout):
+    try:
+        s = _plan(rpm, N, ln, dec, fps, mode=mode, avg=avg, led_max_duty=duty, exposure_us=exp, readout_us=readout)
+    except InfeasiblePlan as e:
+        assert e.suggestions  # refused plans always say what would work
+        return
+    times = [f.time_s for f in s.frames]
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    C = s.counts_per_rev
+    slack = 1.0 / (C * s.spindle_hz)  # quantisation of two flash times, ±½ count each
+    if gaps:
+        assert min(gaps) >= 1.0 / fps - slack - 1e-12
+        assert min(gaps) >= (s.exposure_us + s.readout_us) * 1e-6 - slack - 1e-12
+    assert s.flash_period_s >= 1.0 / fps * (1 - 1e-12)
+    assert s.duty <= duty * (1 + 1e-9)
+    assert s.pulse_width_us * 1e-6 * (1.0 / min(gaps) if gaps else 0) <= duty * (1 + 1e-6) + slack * 1e3
+    assert s.exposure_us >= s.pulse_width_us + s.camera_lead_us - 1e-9
+    assert len(s.frames) == N * avg
+    assert [f.index for f in s.frames] == list(range(N * avg))
+
+
+@FAST
+@given(rpms, st.floats(0.05, 5.0), st.floats(0.1, 100.0), st.floats(1.0, 2000.0))
+def test_pulse_width_within_blur_budget(rpm, budget, radius, scale):
+    try:
+        s = plan_schedule(rpm=rpm, images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30,
+                          blur_budget_px=budget, part_radius_mm=radius, px_per_mm=scale)
+    except InfeasiblePlan as e:
+        # refused only when the brightness floor (1 µs) blurs more than the budget
+        assert blur_px(rpm, 1.0, radius, scale) > budget
+        assert e.suggestions["rpm ≤"] < rpm
+        return
+    assert s.blur_px <= budget * (1 + 1e-9)
+    assert s.blur_px == pytest.approx(blur_px(rpm, s.pulse_width_us, radius, scale), rel=1e-12)
+    # the seed's pulse width ratio τ·f_s is the same at every RPM for a given blur budget
+    assert s.pulse_width_ratio == pytest.approx(s.pulse_width_us * 1e-6 * rpm / 60, rel=1e-12)
+
+
+def test_6000_rpm_30_fps_is_camera_limited_and_scheduled():
+    s = plan_schedule(rpm=6000, images_per_rev=18, encoder=Encoder(lines=2048, decoding=4), camera_fps=30)
+    assert s.skip_revolutions == 4  # one frame every ≥ 3.33 rev → 4 whole revolutions + 1/18
+    assert s.flash_hz == pytest.approx(100 * 18 / 73)
+    assert s.cycle_revolutions == 73
+    assert len(s.frames) == 18 and s.camera_limited
+    assert s.frames[-1].revolution - s.frames[0].revolution == 17 * 4  # (N−1)·i + floor(17/18)
+    assert any("camera-limited" in n and "4 + 1/18" in n for n in s.notes)
+
+
+def test_seed_90_rpm_example():
+    # seed §3.5.3: 90 RPM, 18 images per cycle (20° steps), 30 fps class camera
+    s = plan_schedule(rpm=90, images_per_rev=18, encoder=Encoder(lines=2048, decoding=4), camera_fps=30,
+                      part_radius_mm=1.5875, px_per_mm=100.0)
+    assert s.counts_per_rev == 8192
+    assert [round(f.target_angle_deg, 9) for f in s.frames] == [20.0 * k for k in range(18)]
+    assert s.skip_revolutions == 0  # 1/(18·1.5 Hz) = 37 ms ≥ 33.3 ms: the camera keeps up in one revolution
+    forced = plan_schedule(rpm=90, images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30, skip=1)
+    assert forced.flash_hz == pytest.approx(1.5 * 18 / 19)  # eq A, i = 1
+    assert forced.delay_s == pytest.approx(60 / (18 * 90))  # eq B: T = 60/(N·RPM)
+
+
+def test_phase_locked_averaging_holds_each_angle():
+    s = plan_schedule(rpm=360, images_per_rev=4, encoder=Encoder(lines=1000, decoding=4), camera_fps=5,
+                      mode="phase-locked", averaging=5)
+    assert s.skip_revolutions == math.ceil(6 / 5)
+    assert s.flash_hz == pytest.approx(6 / 2)
+    assert s.delay_s == 0 and s.apparent_hz == 0
+    counts = [f.encoder_count for f in s.frames]
+    assert counts == [0] * 5 + [1000] * 5 + [2000] * 5 + [3000] * 5
+    revs = [f.revolution for f in s.frames]
+    assert all(b - a == 2 for a, b in zip(revs, revs[1:]))
+
+
+def test_phase_locked_single_angle_at_phase():
+    s = plan_schedule(rpm=600, images_per_rev=1, encoder=Encoder(lines=500, decoding=2), camera_fps=30,
+                      mode="phase-locked", averaging=5, phase_deg=90)
+    assert {f.encoder_count for f in s.frames} == {250}
+    assert s.skip_revolutions == 1  # 10 rev/s, camera 30 fps
+    assert s.index_delay_s == pytest.approx(0.25 / 10)
+
+
+def test_duty_limit_slows_flashes_when_brightness_needs_a_long_pulse():
+    # 300 µs needed for light, duty ≤ 0.1 % → flashes ≥ 0.3 s apart, more than the camera's 33 ms
+    s = plan_schedule(rpm=60, images_per_rev=8, encoder=Encoder(lines=1024), camera_fps=30, led_max_duty=0.001,
+                      min_pulse_us=300, blur_budget_px=5.0, px_per_mm=50)
+    assert s.pulse_width_us == pytest.approx(300)
+    assert s.flash_period_s >= 0.3
+    assert s.duty <= 0.001 + 1e-12
+    assert any("LED duty" in n for n in s.notes)
+
+
+def test_infeasible_blur_vs_brightness_gives_nearest_settings():
+    with pytest.raises(InfeasiblePlan) as ei:
+        plan_schedule(rpm=20000, images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30,
+                      part_radius_mm=10, px_per_mm=500, min_pulse_us=20, blur_budget_px=0.5)
+    e = ei.value
+    assert isinstance(e, InputError)
+    assert "blur" in str(e) and "nearest feasible" in str(e)
+    ok = plan_schedule(rpm=e.suggestions["rpm ≤"] * 0.999, images_per_rev=18, encoder=Encoder(lines=2048),
+                       camera_fps=30, part_radius_mm=10, px_per_mm=500, min_pulse_us=20, blur_budget_px=0.5)
+    assert ok.blur_px <= 0.5
+    ok2 = plan_schedule(rpm=20000, images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30, part_radius_mm=10,
+                        px_per_mm=500, min_pulse_us=20, blur_budget_px=e.suggestions["blur budget (px) ≥"] * 1.001)
+    assert ok2.pulse_width_us >= 20
+
+
+def test_infeasible_exposure_and_skip_and_encoder():
+    enc = Encoder(lines=2048)
+    with pytest.raises(InfeasiblePlan, match="exposure"):
+        plan_schedule(rpm=90, images_per_rev=18, encoder=enc, camera_fps=30, exposure_us=20, min_pulse_us=50)
+    with pytest.raises(InfeasiblePlan, match="skip") as ei:
+        plan_schedule(rpm=6000, images_per_rev=18, encoder=enc, camera_fps=30, skip=2)
+    assert ei.value.suggestions == {"skip ≥": 4}
+    with pytest.raises(InfeasiblePlan, match="cannot resolve"):
+        plan_schedule(rpm=90, images_per_rev=36, encoder=Encoder(lines=8, decoding=1), camera_fps=30)
+
+
+@pytest.mark.parametrize("kw, what", [
+    (dict(rpm=0), "rpm"), (dict(rpm=-90), "rpm"), (dict(rpm=float("nan")), "rpm"),
+    (dict(images_per_rev=18.5), "images_per_rev"), (dict(images_per_rev=0), "images_per_rev"),
+    (dict(images_per_rev="x"), "images_per_rev"), (dict(camera_fps=0), "camera_fps"),
+    (dict(led_max_duty=1.5), "led_max_duty"), (dict(blur_budget_px=0), "blur_budget_px"),
+    (dict(averaging=2.5), "averaging"), (dict(mode="strobe"), "mode"), (dict(exposure_us=-1), "exposure_us"),
+])
+def test_bad_input_names_the_input(kw, what):
+    args = dict(rpm=90, images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30) | kw
+    with pytest.raises(InputError) as ei:
+        plan_schedule(**args)
+    assert ei.value.what.startswith(what)
+
+
+def test_integral_float_n_is_accepted():
+    s = plan_schedule(rpm=90, images_per_rev=18.0, encoder=Encoder(lines=2048), camera_fps=30)
+    assert s.images_per_rev == 18 and len(s.frames) == 18
+
+
+@pytest.mark.parametrize("kw", [dict(lines=0), dict(lines=10.5), dict(lines=2048, decoding=3), dict(lines=True)])
+def test_encoder_bad_input(kw):
+    with pytest.raises(InputError):
+        Encoder(**kw)
+
+
+def test_encoder_counts():
+    e = Encoder(lines=2048, decoding=4)
+    assert e.counts_per_rev == 8192 and e.count_of(0) == 0 and e.count_of(360 - 1e-9) == 0
+    assert e.count_of(90) == 2048 and e.angle_of(2048) == 90.0
+    assert Encoder(lines=2048, decoding=1).counts_per_rev == 2048
+
+
+def test_model_dump_round_trip():
+    s = plan_schedule(rpm=90, images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30)
+    d = s.model_dump(mode="json")
+    for k in ("mode", "flash_hz", "delay_s", "revolutions", "frames", "pulse_width_us", "blur_px", "counts_per_rev"):
+        assert k in d
+    assert set(d["frames"][0]) >= {"index", "angle_deg", "encoder_count", "revolution", "time_s"}
+    s2 = Schedule.model_validate(d)
+    assert s2.frames == s.frames and s2.flash_hz == s.flash_hz
