@@ -94,3 +94,39 @@ def remap(img: np.ndarray, map_x: np.ndarray, map_y: np.ndarray, method: str = "
         raise InputError("resampling method", f"unknown '{method}' (use spline, linear or cubic)")
     out = cv2.remap(img.astype(np.float32), map_x, map_y, interp, borderMode=cv2.BORDER_CONSTANT, borderValue=float(cval))
     return out
+
+
+def rectify_points(points_px: np.ndarray, calib: StereoCalibration, rect: Rectification, side: str) -> np.ndarray:
+    """Map distorted image points (N, 2) of one camera into its rectified image (px)."""
+    cam = calib.left if side == "left" else calib.right
+    Rr, P = (rect.R1, rect.P1) if side == "left" else (rect.R2, rect.P2)
+    pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
+    # Iterative inversion of the distortion to 1e-10 (the default 5 iterations leave ~0.01 px
+    # at the corners of strongly distorted lenses).
+    out = cv2.undistortPoints(pts, cam.camera_matrix, cam.dist_coeffs, R=Rr, P=P,
+                              criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 50, 1e-10))
+    return out.reshape(-1, 2)
+
+
+def epipolar_error(calib: StereoCalibration, rect: Rectification, left_points: list, right_points: list) -> dict:
+    """Epipolar check of a rectification on matched points (e.g. board corners).
+
+    After rectification matching points share a row (a column when the baseline is vertical);
+    returns the mean and max ``|y_left − y_right|`` in px over all points and the number of points.
+    ``left_points``/``right_points`` are lists (one entry per view) of (N, 2) arrays, point-matched.
+    """
+    if len(left_points) != len(right_points):
+        raise InputError("epipolar check", "needs as many left as right point sets")
+    k = 0 if rect.vertical else 1
+    d = []
+    for a, b in zip(left_points, right_points):
+        a, b = np.asarray(a, float).reshape(-1, 2), np.asarray(b, float).reshape(-1, 2)
+        if a.shape != b.shape:
+            raise InputError("epipolar check", f"left and right point sets differ in shape ({a.shape} vs {b.shape})")
+        ra = rectify_points(a, calib, rect, "left")
+        rb = rectify_points(b, calib, rect, "right")
+        d.append(np.abs(ra[:, k] - rb[:, k]))
+    d = np.concatenate(d) if d else np.zeros(0)
+    if d.size == 0:
+        return {"mean_px": float("nan"), "max_px": float("nan"), "n_points": 0}
+    return {"mean_px": float(d.mean()), "max_px": float(d.max()), "n_points": int(d.size)}

@@ -1,0 +1,511 @@
+"""Stereo calibration: pairing, detection, per-camera then joint solve, outlier views, errors.
+
+The solve follows the seed (§2.2, eqs 4–8) and Zhang (PAMI 2000): each camera is calibrated
+alone (``cv2.calibrateCameraExtended``, which initialises from homographies), then the pair is
+refined jointly from those intrinsics (``cv2.stereoCalibrateExtended`` with
+``CALIB_USE_INTRINSIC_GUESS``); a cold joint start converges badly (shared/NOTES.md).
+
+Standard errors (:func:`joint_standard_errors`) come from our own Jacobian of the stacked
+left+right reprojection residuals at the joint solution (central differences through
+``cv2.projectPoints``), over every free parameter: both cameras' intrinsics, the left→right
+rotation vector and translation, and every board pose. ``cov = s² (JᵀJ)⁻¹`` with
+``s² = SSR / (m − n)`` (Gauss–Markov; Hartley & Zisserman §5.2.3). ``stereoCalibrateExtended``
+gives no standard deviations, so this is the only route covering R and T.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import os
+import re
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+import cv2
+import numpy as np
+
+from strobostereo.calibration.targets import Board, Detection, detect_board, is_point_symmetric, row_direction
+from strobostereo.core.camera import CameraModel, StereoCalibration
+from strobostereo.core.errors import InputError
+
+IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm")
+MODELS = {"brown": 0, "rational": cv2.CALIB_RATIONAL_MODEL,
+          "thin-prism": cv2.CALIB_THIN_PRISM_MODEL,
+          "rational-thin-prism": cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL}
+_DIST_N = {"brown": 5, "rational": 8, "thin-prism": 12, "rational-thin-prism": 12}
+
+#: Parameter groups that can be fixed (``fix=``), and their OpenCV flags.
+FIX_FLAGS = {
+    "focal": cv2.CALIB_FIX_FOCAL_LENGTH,
+    "aspect": cv2.CALIB_FIX_ASPECT_RATIO,
+    "principal-point": cv2.CALIB_FIX_PRINCIPAL_POINT,
+    "tangential": cv2.CALIB_ZERO_TANGENT_DIST,
+    "k1": cv2.CALIB_FIX_K1, "k2": cv2.CALIB_FIX_K2, "k3": cv2.CALIB_FIX_K3,
+    "k4": cv2.CALIB_FIX_K4, "k5": cv2.CALIB_FIX_K5, "k6": cv2.CALIB_FIX_K6,
+    "prism": cv2.CALIB_FIX_S1_S2_S3_S4,
+    "same-focal": cv2.CALIB_SAME_FOCAL_LENGTH,  # stereo solve only
+    "intrinsics": cv2.CALIB_FIX_INTRINSIC,       # stereo solve only: keep per-camera results
+}
+_STEREO_ONLY = cv2.CALIB_SAME_FOCAL_LENGTH | cv2.CALIB_FIX_INTRINSIC
+_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+MIN_VIEWS = 3
+
+
+# --- pairing ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ImagePair:
+    name: str
+    left: Path
+    right: Path
+
+
+_AUTO_PATTERNS = (
+    ("left/*", "right/*"),
+    ("*left*", "*right*"),
+    ("*_0.*", "*_1.*"),
+    ("*L.*", "*R.*"),
+    ("cam0*", "cam1*"),
+)
+
+
+def pair_images(folder: str | os.PathLike, left: str | None = None, right: str | None = None) -> list[ImagePair]:
+    """Pair left and right images in ``folder`` by sorted name.
+
+    With ``left``/``right`` globs (relative to ``folder``) those select the images; otherwise the
+    first of ``left/* right/*``, ``*left* *right*``, ``*_0.* *_1.*``, ``*L.* *R.*``,
+    ``cam0* cam1*`` that matches anything is used. Unequal counts raise :class:`InputError`.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(str(folder), "image folder not found")
+    if (left is None) != (right is None):
+        raise InputError("--left/--right", "give both globs or neither")
+    patterns = [(left, right)] if left is not None else list(_AUTO_PATTERNS)
+    for lp, rp in patterns:
+        ls, rs = _glob_images(folder, lp), _glob_images(folder, rp)
+        if left is None and not ls and not rs:
+            continue
+        if left is None and (set(ls) & set(rs)):
+            continue  # pattern ambiguous for these names (e.g. "*L.*" matching both)
+        if len(ls) != len(rs):
+            raise InputError(str(folder), f"{len(ls)} left images ('{lp}') but {len(rs)} right images ('{rp}'); "
+                                          "each left image needs a right one")
+        if not ls:
+            raise InputError("--left/--right", f"no images match '{lp}' / '{rp}' in {folder}")
+        return [ImagePair(_view_name(a, b), a, b) for a, b in zip(ls, rs)]
+    raise InputError(str(folder), "no left/right image pairs found (name them *left*/*right*, *_0/*_1, "
+                                  "put them in left/ and right/, or give --left and --right globs)")
+
+
+def _glob_images(folder: Path, pattern: str) -> list[Path]:
+    files = [p for p in folder.glob(pattern) if p.is_file() and p.suffix.lower() in IMAGE_EXTS]
+    if "/" not in pattern:  # a case-insensitive match on names for the plain patterns
+        files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTS
+                 and fnmatch.fnmatchcase(p.name.lower(), pattern.lower())]
+        if pattern in ("*L.*", "*R.*"):  # case matters for the single-letter suffix
+            files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTS
+                     and fnmatch.fnmatchcase(p.name, pattern)]
+    return sorted(files, key=lambda p: _natural_key(p.name))
+
+
+def _natural_key(s: str):
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", s)]
+
+
+def _view_name(a: Path, b: Path) -> str:
+    # The common part of the two names: "left01.jpg"/"right01.jpg" -> "01".
+    sa = re.sub(r"(?i)left|_0$|^cam0", "", a.stem).strip("_-. ")
+    return sa or a.stem
+
+
+# --- detection ----------------------------------------------------------------------------
+@dataclass
+class ViewDetection:
+    name: str
+    left: Detection | None
+    right: Detection | None
+    left_path: str = ""
+    right_path: str = ""
+
+
+def _read_gray(path: Path) -> np.ndarray:
+    from strobostereo.io.images import read_image
+
+    return read_image(path, grayscale=True)
+
+
+def _detect_one(args) -> tuple[tuple[int, int], Detection | None]:
+    path, board, detector = args
+    img = _read_gray(Path(path))
+    return (img.shape[1], img.shape[0]), detect_board(img, board, detector)
+
+
+def detect_pairs(pairs: Sequence[ImagePair], board: Board, detector: str = "classic", jobs: int | None = None,
+                 on_image: Callable[[], None] | None = None) -> tuple[list[ViewDetection], tuple[int, int]]:
+    """Detect ``board`` in every image; return detections and the common image size (w, h).
+
+    Every image is read (an unreadable or truncated one raises :class:`InputError` naming it)
+    and all must share one size. ``jobs`` > 1 spreads images over a thread pool.
+    """
+    tasks = [(str(p), board, detector) for pr in pairs for p in (pr.left, pr.right)]
+    # Default 1: on this 2-core machine 2 threads gave no gain (cv2 parallelises internally).
+    jobs = 1 if jobs is None else int(jobs)
+    results = []
+    if jobs > 1:
+        # Threads, not processes: cv2 releases the GIL inside the detectors and imdecode, and a
+        # process pool would need the caller's ``if __name__ == "__main__"`` guard (spawn).
+        with ThreadPoolExecutor(max_workers=jobs) as ex:
+            for r in ex.map(_detect_one, tasks, chunksize=1):
+                results.append(r)
+                if on_image:
+                    on_image()
+    else:
+        for t in tasks:
+            results.append(_detect_one(t))
+            if on_image:
+                on_image()
+    size0 = results[0][0]
+    for (size, _), (path, _, _) in zip(results, tasks):
+        if size != size0:
+            raise InputError(path, f"is {size[0]}×{size[1]} px but {tasks[0][0]} is {size0[0]}×{size0[1]} px; "
+                                   "all calibration images must have one size")
+    views = []
+    for i, pr in enumerate(pairs):
+        views.append(ViewDetection(pr.name, results[2 * i][1], results[2 * i + 1][1], str(pr.left), str(pr.right)))
+    return views, size0
+
+
+# --- solve --------------------------------------------------------------------------------
+@dataclass
+class ViewData:
+    """One used view: matched board points, both cameras' image points, the solved board pose."""
+
+    name: str
+    ids: np.ndarray
+    object_mm: np.ndarray
+    left_px: np.ndarray
+    right_px: np.ndarray
+    rvec: np.ndarray = field(default_factory=lambda: np.zeros(3))  # board → left camera
+    tvec: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    residual_left_px: np.ndarray | None = None   # detected − projected, (n, 2)
+    residual_right_px: np.ndarray | None = None
+
+    def rms_px(self) -> tuple[float, float]:
+        return (float(np.sqrt(np.mean(np.sum(self.residual_left_px ** 2, axis=1)))),
+                float(np.sqrt(np.mean(np.sum(self.residual_right_px ** 2, axis=1)))))
+
+
+@dataclass
+class CalibrationResult:
+    calibration: StereoCalibration
+    views: list[ViewData]                 # used views, in order of ``calibration.views_used``
+    rejected_views: list[ViewData]        # views dropped as outliers (with residuals of the last solve they were in)
+    per_camera_rms_px: tuple[float, float]
+    epipolar: dict
+    board: Board
+    all_detections: list[ViewDetection] = field(default_factory=list)
+
+
+def parse_flags(model: str = "brown", fix: Iterable[str] = ()) -> tuple[int, int]:
+    """Return (per-camera flags, stereo flags) for a distortion ``model`` and fixed groups."""
+    if model not in MODELS:
+        raise InputError("--model", f"unknown model '{model}' (use one of {', '.join(MODELS)})")
+    flags = MODELS[model]
+    for f in fix:
+        for name in str(f).split(","):
+            name = name.strip().lower()
+            if not name:
+                continue
+            if name not in FIX_FLAGS:
+                raise InputError("--fix", f"unknown parameter group '{name}' (use {', '.join(FIX_FLAGS)})")
+            flags |= FIX_FLAGS[name]
+    if model == "brown" and flags & (cv2.CALIB_FIX_K4 | cv2.CALIB_FIX_K5 | cv2.CALIB_FIX_K6 | cv2.CALIB_FIX_S1_S2_S3_S4):
+        pass  # harmless: these terms are not in the Brown model
+    return flags & ~_STEREO_ONLY, flags
+
+
+def build_views(detections: Sequence[ViewDetection], board: Board) -> tuple[list[ViewData], list[dict]]:
+    """Keep the points seen by both cameras; report views where either camera misses the board."""
+    obj = board.object_points()
+    used, rejected = [], []
+    min_pts = 6 if board.kind == "charuco" else board.n_points
+    for d in detections:
+        if d.left is None or d.right is None:
+            side = "left and right" if d.left is None and d.right is None else ("left" if d.left is None else "right")
+            rejected.append({"view": d.name, "reason": f"board not found in the {side} image", "rms_px": None})
+            continue
+        right = d.right
+        if is_point_symmetric(board) and len(right.ids) == board.n_points and len(d.left.ids) == board.n_points:
+            # Both labellings fit a symmetric grid: take the right one whose first row runs the
+            # same way as the left one's (the cameras see the board from similar directions).
+            if np.dot(row_direction(d.left.corners_px, board), row_direction(right.corners_px, board)) < 0:
+                right = Detection(right.ids, np.ascontiguousarray(right.corners_px[::-1]), right.method)
+        ids = np.intersect1d(d.left.ids, right.ids)
+        if len(ids) < min_pts:
+            rejected.append({"view": d.name, "reason": f"only {len(ids)} board points seen in both images", "rms_px": None})
+            continue
+        li = {int(k): i for i, k in enumerate(d.left.ids)}
+        ri = {int(k): i for i, k in enumerate(right.ids)}
+        used.append(ViewData(d.name, ids, obj[ids], d.left.corners_px[[li[int(k)] for k in ids]],
+                             right.corners_px[[ri[int(k)] for k in ids]]))
+    return used, rejected
+
+
+def _f32(a, cols):
+    return np.ascontiguousarray(np.asarray(a, dtype=np.float32).reshape(-1, 1, cols))
+
+
+def solve_stereo(views: Sequence[ViewData], image_size: tuple[int, int], model: str = "brown",
+                 fix: Iterable[str] = ()) -> tuple[StereoCalibration, tuple[float, float]]:
+    """Calibrate each camera, then the pair; fill poses and residuals of ``views`` in place.
+
+    Returns the calibration (without standard errors) and the per-camera RMS (px).
+    """
+    cam_flags, stereo_flags = parse_flags(model, fix)
+    obj = [_f32(v.object_mm, 3) for v in views]
+    pl = [_f32(v.left_px, 2) for v in views]
+    pr = [_f32(v.right_px, 2) for v in views]
+    nd = _DIST_N[model]
+    cams = []
+    for pts in (pl, pr):
+        # Per-camera Zhang calibration; its result is the initial guess of the joint solve.
+        rms, K, D, *_ = cv2.calibrateCameraExtended(obj, pts, image_size, None, np.zeros(nd),
+                                                    flags=cam_flags, criteria=_CRITERIA)
+        cams.append((rms, K, D))
+    (rms_l, K1, D1), (rms_r, K2, D2) = cams
+    if stereo_flags & cv2.CALIB_FIX_INTRINSIC:
+        sflags = stereo_flags
+    else:
+        sflags = stereo_flags | cv2.CALIB_USE_INTRINSIC_GUESS
+    out = cv2.stereoCalibrateExtended(obj, pl, pr, K1, D1, K2, D2, image_size, None, None,
+                                      flags=sflags, criteria=_CRITERIA)
+    rms, K1, D1, K2, D2, R, T, _E, _F, rvecs, tvecs, _pve = out
+    left = CameraModel(K1, D1.ravel(), image_size)
+    right = CameraModel(K2, D2.ravel(), image_size)
+    for v, rv, tv in zip(views, rvecs, tvecs):
+        v.rvec, v.tvec = np.asarray(rv, float).ravel(), np.asarray(tv, float).ravel()
+        _fill_residuals(v, left, right, R, T.ravel())
+    per_view = [list(v.rms_px()) for v in views]
+    calib = StereoCalibration(left=left, right=right, R=R, T=T.ravel(), rms_px=float(rms),
+                              per_view_rms_px=per_view, views_used=[v.name for v in views])
+    return calib, (float(rms_l), float(rms_r))
+
+
+def _project_pair(obj, rvec, tvec, left: CameraModel, right: CameraModel, R, T):
+    ul, _ = cv2.projectPoints(obj.reshape(-1, 1, 3), rvec, tvec, left.camera_matrix, left.dist_coeffs)
+    Rb = cv2.Rodrigues(np.asarray(rvec, float))[0]
+    r2 = cv2.Rodrigues(R @ Rb)[0]
+    t2 = R @ np.asarray(tvec, float).ravel() + np.asarray(T, float).ravel()
+    ur, _ = cv2.projectPoints(obj.reshape(-1, 1, 3), r2, t2, right.camera_matrix, right.dist_coeffs)
+    return ul.reshape(-1, 2), ur.reshape(-1, 2)
+
+
+def _fill_residuals(v: ViewData, left, right, R, T):
+    ul, ur = _project_pair(v.object_mm, v.rvec, v.tvec, left, right, R, T)
+    v.residual_left_px = v.left_px - ul
+    v.residual_right_px = v.right_px - ur
+
+
+def _solve_pose(v: ViewData, left: CameraModel, right: CameraModel, R, T):
+    """Board pose of a view not in the solve (for residuals of rejected views)."""
+    ok, rv, tv = cv2.solvePnP(v.object_mm, v.left_px, left.camera_matrix, left.dist_coeffs)
+    v.rvec, v.tvec = rv.ravel(), tv.ravel()
+    _fill_residuals(v, left, right, R, T)
+
+
+def view_rms(v: ViewData) -> float:
+    """Combined RMS of one view over both cameras' points (px)."""
+    r = np.concatenate([v.residual_left_px, v.residual_right_px])
+    return float(np.sqrt(np.mean(np.sum(r ** 2, axis=1))))
+
+
+def calibrate(detections: Sequence[ViewDetection], image_size: tuple[int, int], board: Board,
+              model: str = "brown", fix: Iterable[str] = (), outlier_k: float = 3.0,
+              max_rounds: int = 5, source: str = "images") -> CalibrationResult:
+    """Full calibration from detections: solve, drop outlier views, re-solve, standard errors.
+
+    A view is dropped when its RMS (both cameras) exceeds ``outlier_k`` × the median view RMS;
+    the solve is then redone, up to ``max_rounds`` times. Fewer than 3 usable views raise
+    :class:`InputError`.
+    """
+    fix = tuple(fix)
+    if not (np.isfinite(outlier_k) and outlier_k > 1):
+        raise InputError("--outlier-k", f"must be a number > 1, got {outlier_k}")
+    views, rejected = build_views(detections, board)
+    if len(views) < MIN_VIEWS:
+        found_l = sum(d.left is not None for d in detections)
+        found_r = sum(d.right is not None for d in detections)
+        raise InputError(
+            source, f"board ({board.describe()}) found in both images of only {len(views)} of "
+                    f"{len(detections)} pairs (left {found_l}, right {found_r}); need at least {MIN_VIEWS}. "
+                    "Check --board/--cols/--rows: they count inner corners")
+    dropped: list[ViewData] = []
+    for _ in range(max_rounds):
+        calib, cam_rms = solve_stereo(views, image_size, model, fix)
+        rms = np.array([view_rms(v) for v in views])
+        med = float(np.median(rms))
+        bad = [i for i, r in enumerate(rms) if r > outlier_k * med]
+        if not bad or len(views) - len(bad) < MIN_VIEWS:
+            break
+        for i in bad:
+            rejected.append({"view": views[i].name,
+                             "reason": f"reprojection RMS {rms[i]:.3f} px > {outlier_k:g} × median {med:.3f} px",
+                             "rms_px": float(rms[i])})
+            dropped.append(views[i])
+        views = [v for i, v in enumerate(views) if i not in bad]
+    for v in dropped:
+        _solve_pose(v, calib.left, calib.right, calib.R, calib.T)
+    _, stereo_flags = parse_flags(model, fix)
+    std = joint_standard_errors(views, calib, stereo_flags, model)
+    from strobostereo.calibration.rectify import epipolar_error, rectify_stereo
+
+    rect = rectify_stereo(calib)
+    epi = epipolar_error(calib, rect, [v.left_px for v in views], [v.right_px for v in views])
+    meta = {
+        "board": {"kind": board.kind, "cols": board.cols, "rows": board.rows, "square_mm": board.square_mm},
+        "model": model, "fixed": list(fix), "outlier_k": outlier_k,
+        "per_camera_rms_px": list(cam_rms), "epipolar_px": epi,
+        "std_errors_method": "Jacobian of the joint reprojection residuals at the solution, s²(JᵀJ)⁻¹",
+        "opencv": cv2.__version__,
+    }
+    calib = StereoCalibration(left=calib.left, right=calib.right, R=calib.R, T=calib.T, rms_px=calib.rms_px,
+                              per_view_rms_px=calib.per_view_rms_px, views_used=calib.views_used,
+                              views_rejected=rejected, std_errors=std, meta=meta)
+    return CalibrationResult(calib, list(views), dropped, cam_rms, epi, board, list(detections))
+
+
+# --- standard errors ----------------------------------------------------------------------
+def _free_mask(flags: int, nd: int) -> tuple[np.ndarray, bool]:
+    """Which of (fx, fy, cx, cy, d0..d{nd-1}) are free, and whether fy is tied to fx."""
+    free = np.ones(4 + nd, bool)
+    if flags & cv2.CALIB_FIX_INTRINSIC:
+        free[:] = False
+        return free, False
+    tied = bool(flags & cv2.CALIB_FIX_ASPECT_RATIO)
+    if tied:
+        free[1] = False
+    if flags & cv2.CALIB_FIX_FOCAL_LENGTH:
+        free[0:2] = False
+    if flags & cv2.CALIB_FIX_PRINCIPAL_POINT:
+        free[2:4] = False
+    d = 4  # OpenCV order k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4
+    if flags & cv2.CALIB_ZERO_TANGENT_DIST:
+        free[d + 2:d + 4] = False
+    for k, idx in ((cv2.CALIB_FIX_K1, 0), (cv2.CALIB_FIX_K2, 1), (cv2.CALIB_FIX_K3, 4),
+                   (cv2.CALIB_FIX_K4, 5), (cv2.CALIB_FIX_K5, 6), (cv2.CALIB_FIX_K6, 7)):
+        if flags & k and idx < nd:
+            free[d + idx] = False
+    if nd >= 12 and flags & cv2.CALIB_FIX_S1_S2_S3_S4:
+        free[d + 8:d + 12] = False
+    if nd >= 8 and not flags & cv2.CALIB_RATIONAL_MODEL:
+        free[d + 5:d + 8] = False
+    return free, tied
+
+
+def joint_standard_errors(views: Sequence[ViewData], calib: StereoCalibration, flags: int,
+                          model: str = "brown") -> dict:
+    """One-sigma standard errors of every free parameter from the joint Jacobian.
+
+    Structure (fixed parameters get 0)::
+
+        {"left":  {"fx", "fy", "cx", "cy", "dist_coeffs": [..]},
+         "right": {... same ...},
+         "rvec_deg": [3],   # left→right rotation vector, degrees
+         "T_mm": [3],
+         "sigma_px": s}     # residual standard deviation, sqrt(SSR / (m − n))
+    """
+    nd = calib.left.dist_coeffs.size
+    free_cam, tied = _free_mask(flags, nd)
+    same_f = bool(flags & cv2.CALIB_SAME_FOCAL_LENGTH) and not flags & cv2.CALIB_FIX_INTRINSIC
+
+    def cam_vec(c: CameraModel):
+        return np.r_[c.fx, c.fy, c.cx, c.cy, c.dist_coeffs]
+
+    base_l, base_r = cam_vec(calib.left), cam_vec(calib.right)
+    ratio_l, ratio_r = base_l[1] / base_l[0], base_r[1] / base_r[0]
+    rv0 = cv2.Rodrigues(calib.R)[0].ravel()
+    # parameter vector: [free left cam | free right cam | rvec | T | per view rvec,tvec]
+    idx_l = np.flatnonzero(free_cam)
+    idx_r = np.flatnonzero(free_cam) if not same_f else np.flatnonzero(free_cam & (np.arange(4 + nd) >= 2))
+    p0 = np.concatenate([base_l[idx_l], base_r[idx_r], rv0, calib.T] +
+                        [np.r_[v.rvec, v.tvec] for v in views])
+    nl, nr = len(idx_l), len(idx_r)
+
+    def unpack(p):
+        cl, cr = base_l.copy(), base_r.copy()
+        cl[idx_l] = p[:nl]
+        cr[idx_r] = p[nl:nl + nr]
+        if tied:
+            cl[1] = cl[0] * ratio_l
+            cr[1] = cr[0] * ratio_r
+        if same_f:
+            cr[0], cr[1] = cl[0], cl[1]  # CALIB_SAME_FOCAL_LENGTH: fx2 = fx1, fy2 = fy1
+        o = nl + nr
+        return cl, cr, p[o:o + 3], p[o + 3:o + 6], p[o + 6:]
+
+    def residuals(p):
+        cl, cr, rv, T, poses = unpack(p)
+        Kl = np.array([[cl[0], 0, cl[2]], [0, cl[1], cl[3]], [0, 0, 1]])
+        Kr = np.array([[cr[0], 0, cr[2]], [0, cr[1], cr[3]], [0, 0, 1]])
+        R = cv2.Rodrigues(rv)[0]
+        out = []
+        for i, v in enumerate(views):
+            r_b, t_b = poses[6 * i:6 * i + 3], poses[6 * i + 3:6 * i + 6]
+            ul, _ = cv2.projectPoints(v.object_mm.reshape(-1, 1, 3), r_b, t_b, Kl, cl[4:])
+            Rb = cv2.Rodrigues(r_b)[0]
+            ur, _ = cv2.projectPoints(v.object_mm.reshape(-1, 1, 3), cv2.Rodrigues(R @ Rb)[0], R @ t_b + T, Kr, cr[4:])
+            out.append((v.left_px - ul.reshape(-1, 2)).ravel())
+            out.append((v.right_px - ur.reshape(-1, 2)).ravel())
+        return np.concatenate(out)
+
+    r0 = residuals(p0)
+    J = np.empty((r0.size, p0.size))
+    for j in range(p0.size):
+        h = 1e-6 * max(1.0, abs(p0[j]))
+        pp, pm = p0.copy(), p0.copy()
+        pp[j] += h
+        pm[j] -= h
+        J[:, j] = (residuals(pp) - residuals(pm)) / (2 * h)
+    dof = max(r0.size - p0.size, 1)
+    s2 = float(r0 @ r0) / dof
+    # Column scaling keeps JᵀJ well conditioned (focal lengths ~1e3 beside k3 ~1e-1).
+    scale = np.linalg.norm(J, axis=0)
+    scale[scale == 0] = 1.0
+    Js = J / scale
+    cov = np.linalg.pinv(Js.T @ Js) / np.outer(scale, scale) * s2
+    sig = np.sqrt(np.clip(np.diag(cov), 0, None))
+
+    def cam_sigma(idx, offset):
+        s = np.zeros(4 + nd)
+        s[idx] = sig[offset:offset + len(idx)]
+        return s
+
+    sl = cam_sigma(idx_l, 0)
+    sr = cam_sigma(idx_r, nl)
+    if tied:
+        sl[1], sr[1] = sl[0] * ratio_l, sr[0] * ratio_r
+    if same_f:
+        sr[0], sr[1] = sl[0], sl[1]
+    o = nl + nr
+
+    def as_dict(s):
+        return {"fx": float(s[0]), "fy": float(s[1]), "cx": float(s[2]), "cy": float(s[3]),
+                "dist_coeffs": [float(x) for x in s[4:]]}
+
+    return {"left": as_dict(sl), "right": as_dict(sr),
+            "rvec_deg": [float(np.degrees(x)) for x in sig[o:o + 3]],
+            "T_mm": [float(x) for x in sig[o + 3:o + 6]],
+            "sigma_px": float(np.sqrt(s2))}
+
+
+# --- one call -----------------------------------------------------------------------------
+def calibrate_folder(folder: str | os.PathLike, board: Board, left: str | None = None, right: str | None = None,
+                     model: str = "brown", fix: Iterable[str] = (), outlier_k: float = 3.0,
+                     detector: str = "classic", jobs: int | None = None,
+                     on_image: Callable[[], None] | None = None) -> CalibrationResult:
+    """Pair, detect and calibrate the images of ``folder`` (see :func:`calibrate`)."""
+    pairs = pair_images(folder, left, right)
+    dets, size = detect_pairs(pairs, board, detector, jobs, on_image)
+    return calibrate(dets, size, board, model, fix, outlier_k, source=str(folder))
