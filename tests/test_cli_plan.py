@@ -90,3 +90,29 @@ def test_plan_subprocess_exit_code_and_clean_stdout():
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0
     assert json.loads(r.stdout)["mode"] == "phase-shifting"
+
+
+def test_plan_output_file_round_trips(tmp_path, capsys):
+    from strobostereo.strobe import Schedule
+
+    out = tmp_path / "plan.json"
+    assert main(BASE + ["--stride", "auto", "-o", str(out), "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    saved = json.loads(out.read_text())
+    assert printed == saved
+    s = Schedule.load(out)
+    assert [f.encoder_count for f in s.frames] == [f["encoder_count"] for f in printed["frames"]]
+    assert main(BASE + ["--stride", "two"]) == 2
+    assert "--stride" in capsys.readouterr().err
+
+
+def test_schedule_load_bad_file(tmp_path):
+    from strobostereo.core.errors import InputError
+    from strobostereo.strobe import Schedule
+
+    p = tmp_path / "bad.json"
+    p.write_text('{"mode": "phase-shifting"}')
+    with pytest.raises(InputError, match="bad.json"):
+        Schedule.load(p)
+    with pytest.raises(InputError, match="not found"):
+        Schedule.load(tmp_path / "missing.json")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Optional
 
 import typer
@@ -17,16 +18,12 @@ _OPTION = {
     "exposure_us": "--exposure-us", "readout_us": "--readout-us", "led_max_duty": "--led-max-duty",
     "blur_budget_px": "--blur-px", "part_radius_mm": "--radius-mm", "px_per_mm": "--px-per-mm",
     "averaging": "--averaging", "phase_deg": "--phase-deg", "min_pulse_us": "--min-pulse-us", "skip": "--skip",
+    "stride": "--stride",
 }
-JSON_KEYS = ("mode", "flash_hz", "delay_s", "revolutions", "frames", "pulse_width_us", "blur_px")
-
 
 def schedule_json(sch) -> dict:
-    """The ``--json`` form: the issue's keys first, then every other field of the schedule."""
-    d = sch.model_dump(mode="json")
-    out = {k: d.pop(k) for k in JSON_KEYS}
-    out.update(d)
-    return out
+    """The ``--json`` form (:meth:`Schedule.to_json_dict`): the issue's keys first, then the rest."""
+    return sch.to_json_dict()
 
 
 @app.command("plan")
@@ -47,11 +44,18 @@ def plan(
     averaging: int = typer.Option(1, "--averaging", help="Frames per angle."),
     phase_deg: float = typer.Option(0.0, "--phase-deg", help="Angle of the first flash after the index pulse Z."),
     skip: Optional[int] = typer.Option(None, "--skip", help="Force i, whole revolutions between flashes."),
+    stride: str = typer.Option("1", "--stride", help="Phase-shifting step s/N per flash (gcd(s, N) = 1), or 'auto' for the fastest."),
+    output: Optional[Path] = typer.Option(None, "--output", "-o", help="Also write the schedule JSON here (atomically)."),
     as_json: bool = typer.Option(False, "--json", help="Print the schedule as JSON on stdout."),
 ) -> None:
     """Plan strobe flashes and camera triggers (seed §3.3, eqs 9–11 re-derived; docs/strobe_timing.md)."""
     if mode not in ("phase-shifting", "phase-locked"):
         raise InputError("--mode", f"must be phase-shifting or phase-locked, got {mode!r}")
+    if stride != "auto":
+        try:
+            stride = int(stride)
+        except ValueError:
+            raise InputError("--stride", f"must be 'auto' or a whole number, got {stride!r}") from None
     try:
         enc = Encoder(lines=encoder_lines, decoding=decoding)
     except InputError as e:
@@ -61,13 +65,15 @@ def plan(
             rpm=rpm, images_per_rev=images_per_rev, encoder=enc, camera_fps=camera_fps, mode=mode,
             exposure_us=exposure_us, readout_us=readout_us, led_max_duty=led_max_duty,
             blur_budget_px=blur_px, part_radius_mm=radius_mm, px_per_mm=px_per_mm, averaging=averaging,
-            phase_deg=phase_deg, min_pulse_us=min_pulse_us, skip=skip,
+            phase_deg=phase_deg, min_pulse_us=min_pulse_us, skip=skip, stride=stride,
         )
     except InfeasiblePlan:
         raise
     except InputError as e:
         # name the option the user typed, not the Python parameter
         raise InputError(_OPTION.get(e.what, e.what), e.problem) from None
+    if output is not None:
+        sch.save(output)
     if as_json:
         typer.echo(json.dumps(schedule_json(sch), indent=2))
         return
@@ -79,7 +85,7 @@ def plan(
         ("spindle frequency f_s", f"{sch.spindle_hz:.6g} Hz"),
         ("flash frequency F", f"{sch.flash_hz:.6g} Hz"),
         ("flash period 1/F", f"{sch.flash_period_s * 1e3:.6g} ms"),
-        ("whole revolutions skipped i", f"{sch.skip_revolutions}"),
+        ("whole revolutions skipped i, stride s", f"{sch.skip_revolutions}, {sch.stride}/{sch.images_per_rev}"),
         ("per-flash delay T (eq B)", f"{sch.delay_s * 1e3:.6g} ms"),
         ("apparent rotation f_s − iF", f"{sch.apparent_hz:.6g} Hz"),
         ("first flash after index Z", f"{sch.index_delay_s * 1e3:.6g} ms"),
@@ -110,3 +116,5 @@ def plan(
     console.print(frames)
     for n in sch.notes:
         console.print(f"• {n}", highlight=False)
+    if output is not None:
+        console.print(f"schedule written to {output}", highlight=False)

@@ -54,20 +54,27 @@ blur, so the recommended pulse scales as 1/RPM. The LED's mean duty is :math:`\t
 
 from __future__ import annotations
 
+import json
 import math
+import os
+from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from strobostereo.core.errors import InputError
 from strobostereo.strobe.encoder import Encoder, _positive_int
 
 Mode = Literal["phase-shifting", "phase-locked"]
 MODES = ("phase-shifting", "phase-locked")
+#: The keys issue 4 fixes for ``plan --json``, in order.
+JSON_KEYS = ("mode", "flash_hz", "delay_s", "revolutions", "frames", "pulse_width_us", "blur_px")
 
 #: Assumed image scale when the caller gives none (10 µm per px on the part); always reported.
 DEFAULT_PX_PER_MM = 100.0
 _EPS = 1e-9
+#: Largest schedule (frames) the planner writes out.
+MAX_FRAMES = 200_000
 
 
 class InfeasiblePlan(InputError):
@@ -145,6 +152,7 @@ class Schedule(BaseModel):
     # derived timing
     spindle_hz: float
     skip_revolutions: int  # i
+    stride: int  # s: each flash advances i + s/N revolutions (s = 1: the seed's slow apparent rotation)
     flash_period_s: float  # 1/F
     apparent_hz: float  # f_s − iF (phase-shifting); 0 for phase-locked (frozen)
     cycle_revolutions: int  # spindle revolutions per apparent revolution (iN+1) / per block step
@@ -167,7 +175,41 @@ class Schedule(BaseModel):
     pulse_angle_deg: float  # angle swept during the pulse
     quantisation_error_deg: float  # max |angle − target| over the frames
     quantisation_error_counts: float
+    # the frequency form timed from the first index pulse drifts by 360°·ε·f_s·t under a speed
+    # error ε; this is the ε that moves the last flash by one count (the encoder form is immune)
+    frequency_form_speed_tolerance: float | None  # None: a single flash at Z
     notes: list[str] = Field(default_factory=list)
+
+    def to_json_dict(self) -> dict:
+        """JSON form: the keys of issue 4 first (``mode, flash_hz, delay_s, revolutions, frames,
+        pulse_width_us, blur_px``), then every other field."""
+        d = self.model_dump(mode="json")
+        out = {k: d.pop(k) for k in JSON_KEYS}
+        out.update(d)
+        return out
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the schedule as JSON, atomically (``strobostereo.io.atomic``)."""
+        from strobostereo.io.atomic import write_json_atomic
+
+        return write_json_atomic(path, self.to_json_dict())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "Schedule":
+        """Read a schedule written by :meth:`save` (or ``plan --json``); a bad file is an InputError."""
+        p = Path(path)
+        if not p.is_file():
+            raise InputError(str(p), "schedule file not found")
+        try:
+            d = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise InputError(str(p), f"not valid JSON ({e})") from None
+        try:
+            return cls.model_validate(d)
+        except ValidationError as e:
+            err = e.errors()[0]
+            loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
+            raise InputError(f"{p}: field '{loc}'", err["msg"]) from None
 
     @property
     def n_frames(self) -> int:
@@ -233,6 +275,7 @@ def plan_schedule(
     min_pulse_us: float = 1.0,
     trigger_margin_us: float = 10.0,
     skip: int | None = None,
+    stride: int | Literal["auto"] = 1,
 ) -> Schedule:
     """Plan when to flash the LED and trigger both cameras (seed §3.3, eqs 9–11 as re-derived in
     this module's docstring).
@@ -268,6 +311,10 @@ def plan_schedule(
         Camera trigger latency/jitter allowance before and after the pulse.
     skip : int, optional
         Force i (whole revolutions between flashes); default the smallest the camera allows.
+    stride : int or "auto"
+        Phase-shifting only: each flash advances ``i + s/N`` revolutions, ``gcd(s, N) = 1``. The
+        default ``s = 1`` is the seed's slowly turning part (angles in order); ``"auto"`` picks the
+        shortest period the camera allows, visiting the angles out of order.
 
     Returns
     -------
@@ -313,19 +360,25 @@ def plan_schedule(
     tau_lo = _finite_pos("min_pulse_us", min_pulse_us) * 1e-6
     margin = _finite_pos("trigger_margin_us", trigger_margin_us, allow_zero=True) * 1e-6
     if skip is not None:
-        skip = int(_finite_pos("skip", skip, allow_zero=True)) if float(skip).is_integer() else None
-        if skip is None:
-            raise InputError("skip", "must be a whole number of revolutions")
+        skip = 0 if skip == 0 and not isinstance(skip, bool) else _positive_int("skip", skip)
         if mode == "phase-locked" and skip < 1:
             raise InputError("skip", "phase-locked flashes need at least 1 revolution between them")
+
+    if stride != "auto":
+        stride = _positive_int("stride", stride)
+        if (N > 1 and (stride >= N or math.gcd(stride, N) != 1)) or (N == 1 and stride != 1):
+            raise InputError("stride", f"must be 'auto' or a whole number 1 ≤ s < N coprime with N = {N}, got {stride}")
+    elif skip is not None:
+        raise InputError("skip", "cannot be combined with stride 'auto' (auto picks i and s together)")
 
     C = encoder.counts_per_rev
     if C < N:
         raise InfeasiblePlan(
             "encoder", f"{C} counts per revolution cannot resolve {N} distinct angles",
-            {"decoding": 4, "encoder lines ≥": math.ceil(N / encoder.decoding)} if encoder.decoding < 4 and C * 4 // encoder.decoding >= N
-            else {"encoder lines ≥": math.ceil(N / encoder.decoding)},
+            ({"decoding": 4} if encoder.lines * 4 >= N else {}) | {"encoder lines ≥": math.ceil(N / encoder.decoding)},
         )
+    if N * avg > MAX_FRAMES:
+        raise InputError("images_per_rev (N)", f"N × averaging = {N * avg} frames is more than the {MAX_FRAMES} a schedule holds")
 
     fs = rpm / 60.0
     v_mm_s = 2 * math.pi * fs * radius
@@ -371,27 +424,40 @@ def plan_schedule(
     t_duty = tau / duty_max
     t_min = max(t_cam, t_duty)
 
-    # ---- skip i and the frame positions --------------------------------------------------------
+    # ---- skip i (and stride s) and the frame positions ---------------------------------------
+    need = t_min * fs * (1 - 1e-12)  # revolutions the camera/LED need between flashes
     if mode == "phase-shifting":
-        i_min = max(0, math.ceil(t_min * fs - 1.0 / N - _EPS))
-        while (i_min + 1.0 / N) / fs < t_min * (1 - 1e-12):
-            i_min += 1
-        period_revs = lambda i: i + 1.0 / N  # noqa: E731
+        # a flash every M/N revolutions, M = iN + s with gcd(s, N) = 1, visits all N angles
+        if stride == "auto":
+            M = max(1, math.ceil(need * N - _EPS))
+            while M / N < need or math.gcd(M, N) != 1:
+                M += 1
+            M_min = M
+        else:
+            i_min = max(0, math.ceil(need - stride / N - _EPS))
+            while i_min + stride / N < need:
+                i_min += 1
+            M_min = i_min * N + stride
+            M = M_min if skip is None else skip * N + stride
+        period_revs = M / N
     else:
-        i_min = max(1, math.ceil(t_min * fs - _EPS))
-        while i_min / fs < t_min * (1 - 1e-12):
-            i_min += 1
-        period_revs = lambda i: float(i)  # noqa: E731
-    if skip is not None:
-        if skip < i_min:
-            raise InfeasiblePlan(
-                "skip", f"flashes {period_revs(skip):.4g} revolutions apart ({period_revs(skip) / fs * 1e3:.4g} ms) "
-                f"are closer than the {t_min * 1e3:.4g} ms the camera/LED allow", {"skip ≥": i_min},
-            )
-        i = skip
+        M_min = max(1, math.ceil(need - _EPS))
+        while M_min < need:
+            M_min += 1
+        M = M_min if skip is None else skip
+        period_revs = float(M)
+    if skip is not None and M < M_min:
+        raise InfeasiblePlan(
+            "skip", f"flashes {period_revs:.4g} revolutions apart ({period_revs / fs * 1e3:.4g} ms) "
+            f"are closer than the {t_min * 1e3:.4g} ms the camera/LED allow", {"skip ≥": M_min // N if mode == "phase-shifting" else M_min},
+        )
+    if mode == "phase-shifting":
+        i, s_step = divmod(M, N)
+        if N == 1:
+            i, s_step = M - 1, 1
     else:
-        i = i_min
-    period = period_revs(i) / fs
+        i, s_step = M, 0
+    period = period_revs / fs
     F = 1.0 / period
 
     base = [math.floor(C * (phase / 360.0 + j / N) + 0.5) for j in range(N)]  # round half up
@@ -405,8 +471,9 @@ def plan_schedule(
     n_frames = N * avg
     for k in range(n_frames):
         if mode == "phase-shifting":
-            m, j = divmod(k, N)
-            Q = base[j] + (k * i + m) * C
+            w, j = divmod(k * M, N)  # whole revolutions and N-ths of a revolution since flash 0
+            m = k // N
+            Q = base[j] + w * C
         else:
             j, m = divmod(k, avg)
             Q = base[j] + k * i * C
@@ -425,30 +492,45 @@ def plan_schedule(
     revolutions = frames[-1].revolution + 1
     duration = frames[-1].time_s + tau
     if mode == "phase-shifting":
-        delay = 1.0 / (N * fs)
-        apparent = fs / (i * N + 1)  # = f_s − iF = F/N, written without the cancellation
-        cycle = i * N + 1
+        delay = s_step / (N * fs)
+        apparent = fs * s_step / M  # = f_s − iF (= F/N for s = 1), written without the cancellation
+        cycle = M
     else:
         delay = 0.0
         apparent = 0.0
         cycle = i
     b = blur_px(rpm, tau * 1e6, radius, scale)
+    speed_tol = 1.0 / (C * fs * frames[-1].time_s) if frames[-1].time_s > 0 else None
 
     # ---- explanations ------------------------------------------------------------------------
     revs_per_frame = t_min * fs
-    limiter = "camera" if t_cam >= t_duty else f"LED duty ≤ {duty_max:g}"
+    limiter = "camera" if t_cam >= t_duty else "LED-duty"
     camera_limited = (mode == "phase-shifting" and i > 0) or (mode == "phase-locked" and i > 1)
     if camera_limited and skip is None:
-        what = f"{fps:g} fps" if limiter == "camera" else limiter
-        step = f"{i} + 1/{N}" if mode == "phase-shifting" else f"{i}"
+        what = f"{fps:g} fps" if limiter == "camera" else f"a {tau * 1e6:.4g} µs pulse at duty ≤ {duty_max:g}"
+        step = f"{i} + {s_step}/{N}" if mode == "phase-shifting" else f"{i}"
         notes.append(
             f"{limiter}-limited: at {rpm:g} RPM ({fs:.4g} rev/s) {what} allows one frame per ≥ {t_min * 1e3:.4g} ms "
             f"= {revs_per_frame:.4g} revolutions, so flashes are {step} revolutions apart "
             f"(F = {F:.6g} Hz); {n_frames} frames span {revolutions} revolutions ({duration:.4g} s)"
-            + (f"; one apparent revolution takes {cycle} spindle revolutions ({cycle / fs:.4g} s)" if mode == "phase-shifting" else "")
+            + (f"; the {N} angles repeat every {cycle} spindle revolutions ({cycle / fs:.4g} s)" if mode == "phase-shifting" else "")
         )
-    if mode == "phase-shifting" and i == 0:
+    if mode == "phase-shifting" and stride != "auto" and N > 1:
+        M_auto = max(1, math.ceil(need * N - _EPS))
+        while M_auto / N < need or math.gcd(M_auto, N) != 1:
+            M_auto += 1
+        if M_auto < M * 0.9:
+            notes.append(
+                f"stride 'auto' would visit the same {N} angles in {M_auto} instead of {M} revolutions "
+                f"(a flash every {M_auto // N} + {M_auto % N}/{N} revolutions, angles out of order)"
+            )
+    if mode == "phase-shifting" and i == 0 and s_step == 1:
         notes.append(f"the camera keeps up with all {N} angles in one revolution: F = N f_s = {F:.6g} Hz (no stroboscopic slow motion)")
+    if mode == "phase-shifting" and n_frames > 1 and speed_tol is not None:
+        notes.append(
+            f"fire on encoder counts: a free-running {F:.6g} Hz clock started at Z would put the last flash one count "
+            f"off for a spindle speed error of {speed_tol:.2g} (relative); timing each flash from the latest Z bounds it to {1 / C:.2g}"
+        )
     if C % N:
         notes.append(
             f"{C} counts per revolution is not a multiple of N = {N}: angles are uniform to ±½ count "
@@ -470,12 +552,12 @@ def plan_schedule(
         pulse_width_us=tau * 1e6, blur_px=b, counts_per_rev=C,
         rpm=rpm, images_per_rev=N, averaging=avg, phase_deg=phase, camera_fps=fps, encoder=encoder,
         led_max_duty=duty_max, blur_budget_px=budget, part_radius_mm=radius, px_per_mm=scale,
-        spindle_hz=fs, skip_revolutions=i, flash_period_s=period, apparent_hz=apparent,
+        spindle_hz=fs, skip_revolutions=i, stride=s_step, flash_period_s=period, apparent_hz=apparent,
         cycle_revolutions=cycle, index_delay_s=phase / 360.0 / fs, start_revolution=start_rev, duration_s=duration,
         min_frame_interval_s=t_min, camera_limited=camera_limited,
         exposure_us=exp_s * 1e6, readout_us=readout_us, camera_lead_us=lead_s * 1e6,
         camera_lead_counts=lead_counts, duty=tau * F, surface_speed_mm_s=v_mm_s,
         max_pulse_us=tau_blur * 1e6, min_pulse_us=tau_lo * 1e6, pulse_width_ratio=tau * fs,
         pulse_angle_deg=360.0 * tau * fs, quantisation_error_deg=qmax,
-        quantisation_error_counts=qmax / (360.0 / C), notes=notes,
+        quantisation_error_counts=qmax / (360.0 / C), frequency_form_speed_tolerance=speed_tol, notes=notes,
     )

@@ -102,6 +102,31 @@ def test_angles_uniform_to_encoder_resolution(rpm, N, ln, dec, fps, phase, mode)
 
 
 @FAST
+@given(rpms, Ns, lines, decodings, fpss, st.integers(1, 3))
+def test_stride_auto_visits_every_angle_once_per_cycle_and_is_shortest(rpm, N, ln, dec, fps, avg):
+    s = _plan(rpm, N, ln, dec, fps, avg=avg, stride="auto")
+    M, C = s.cycle_revolutions, s.counts_per_rev
+    assert math.gcd(M, N) == 1 and M == s.skip_revolutions * N + s.stride
+    for m in range(avg):
+        assert sorted(f.angle_index for f in s.frames[m * N:(m + 1) * N]) == list(range(N))
+    need = s.min_frame_interval_s * s.spindle_hz
+    assert M / N >= need * (1 - 1e-9)
+    # no shorter coprime period would do: every M' < M is too fast for the camera or not coprime
+    assert all(Mp / N < need * (1 - 1e-12) or math.gcd(Mp, N) != 1 for Mp in range(max(1, M - 3 * N), M))
+    q = [f.revolution * C + f.encoder_count for f in s.frames]
+    if len(q) > N:
+        assert q[N] - q[0] == M * C  # the pattern repeats exactly every M revolutions
+    one = _plan(rpm, N, ln, dec, fps)
+    assert s.flash_period_s <= one.flash_period_s * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("stride", [0, 3, 18, 2.5])
+def test_bad_stride(stride):
+    with pytest.raises(InputError, match="stride"):
+        plan_schedule(rpm=90, images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30, stride=stride)
+
+
+@FAST
 @given(rpms, Ns, lines, decodings, fpss, modes, st.integers(1, 5),
        st.floats(1e-4, 1.0), st.one_of(st.none(), st.floats(50, 5e4)), st.floats(0, 5e4))
 def test_camera_interval_and_duty_always_respected(rpm, N, ln, dec, fps, mode, avg, duty, exp, readout):
@@ -191,7 +216,7 @@ def test_duty_limit_slows_flashes_when_brightness_needs_a_long_pulse():
     assert s.pulse_width_us == pytest.approx(300)
     assert s.flash_period_s >= 0.3
     assert s.duty <= 0.001 + 1e-12
-    assert any("LED duty" in n for n in s.notes)
+    assert any("LED-duty-limited" in n for n in s.notes)
 
 
 def test_infeasible_blur_vs_brightness_gives_nearest_settings():
