@@ -1,0 +1,221 @@
+"""The acquisition loop: arm the controller with the plan, pair frames by trigger index, store.
+
+One *pass* arms the controller once with the schedule slots still missing from the run; the
+cameras are armed first (their trigger counters reset), then the controller waits for the index
+pulse and fires. Frames are paired by :class:`~strobostereo.devices.pairing.TriggerPairer` and
+written to the run store the moment both views of a trigger are in. Slots lost to dropped
+triggers are taken again in a further pass (new trigger indices: an index is never reused), up to
+``max_passes``. A resumed run starts with the slots not yet in the manifest, so a crash or a
+disconnect loses no captured frame and never duplicates a slot.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+from strobostereo.core.errors import InputError
+from strobostereo.core.frames import FramePair
+from strobostereo.devices.pairing import TriggerPairer
+from strobostereo.devices.protocols import Camera, DeviceDisconnected, DeviceError, FireEvent, FlashCommand, StrobeController
+from strobostereo.io.runstore import RunWriter
+
+
+@dataclass(frozen=True)
+class PlannedFlash:
+    """One slot of the plan: flash at ``encoder_count`` of ``revolution``."""
+
+    plan_index: int
+    revolution: int
+    encoder_count: int
+    angle_deg: float
+
+
+@dataclass(frozen=True)
+class AcquisitionPlan:
+    flashes: tuple[PlannedFlash, ...]
+    counts_per_rev: int
+    pulse_width_us: float
+    exposure_us: float
+
+
+def plan_from_schedule(schedule: Any) -> AcquisitionPlan:
+    """Read a :class:`strobostereo.strobe.Schedule` (or its ``model_dump()``, as in a manifest)."""
+    d = schedule.model_dump() if hasattr(schedule, "model_dump") else dict(schedule)
+    try:
+        cpr = int(d["counts_per_rev"])
+        flashes = tuple(PlannedFlash(int(f["index"]), int(f["revolution"]), int(f["encoder_count"]),
+                                     float(f["angle_deg"])) for f in d["frames"])
+        pulse = float(d["pulse_width_us"])
+        expo = float(d.get("exposure_us") or max(pulse * 2, 10.0))
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError("plan", f"not a strobe schedule (missing or bad {e})") from None
+    if not flashes:
+        raise InputError("plan", "schedule has no frames")
+    return AcquisitionPlan(flashes, cpr, pulse, expo)
+
+
+@dataclass
+class AcquisitionReport:
+    planned: int
+    recorded: int
+    missing_plan_indices: list[int]
+    passes: int
+    events: list[dict] = field(default_factory=list)
+    disconnected: str | None = None
+    max_count_error: int = 0
+
+    @property
+    def complete(self) -> bool:
+        return not self.missing_plan_indices
+
+    def counts(self, kind: str) -> int:
+        return sum(1 for e in self.events if e["kind"] == kind)
+
+    def summary(self) -> str:
+        s = (f"{self.recorded}/{self.planned} frames recorded in {self.passes} pass(es); "
+             f"dropped triggers {self.counts('dropped_trigger')}, duplicated {self.counts('duplicated_trigger')}, "
+             f"counter slips {self.counts('trigger_counter_slip')}; max |count − plan| {self.max_count_error}")
+        if self.disconnected:
+            s += f"; stopped: {self.disconnected} disconnected"
+        if not self.complete:
+            s += f"; missing plan slots {self.missing_plan_indices} (run with --resume to take them)"
+        return s
+
+
+def acquire(writer: RunWriter, controller: StrobeController, cameras: Mapping[str, Camera], plan: AcquisitionPlan,
+            *, max_passes: int = 3, tol_s: float = 2e-4, settle_s: float = 1.0, watchdog_s: float = 10.0,
+            on_frame: Callable[[int, int], None] | None = None, extra: Callable[[FireEvent, dict], dict] | None = None
+            ) -> AcquisitionReport:
+    """Acquire every slot of ``plan`` not yet in ``writer``'s run (see module docstring).
+
+    ``on_frame(recorded, planned)`` is called after each stored frame (progress bars).
+    """
+    if controller.counts_per_rev and controller.counts_per_rev != plan.counts_per_rev:
+        raise InputError("plan", f"is for {plan.counts_per_rev} counts/rev but the controller's encoder "
+                                 f"gives {controller.counts_per_rev}")
+    names = tuple(cameras)
+    by_index = {f.plan_index: f for f in plan.flashes}
+    events: list[dict] = []
+    disconnected = None
+    passes = 0
+    for _ in range(max_passes):
+        remaining = [f for f in plan.flashes if f.plan_index not in writer.plan_indices]
+        if not remaining:
+            break
+        passes += 1
+        try:
+            ev = _one_pass(writer, controller, cameras, names, plan, remaining, tol_s, settle_s, watchdog_s,
+                           on_frame, extra, by_index)
+            events += ev
+        except DeviceDisconnected as e:
+            disconnected = e.device
+            events += getattr(e, "events", [])
+            break
+    missing = sorted(set(by_index) - writer.plan_indices)
+    err = 0
+    for f in writer.manifest.frames:
+        p = by_index.get(getattr(f, "plan_index", None))
+        if p is not None and f.encoder_count is not None:
+            planned = p.revolution * plan.counts_per_rev + p.encoder_count
+            got = int(getattr(f, "revolution", p.revolution)) * plan.counts_per_rev + f.encoder_count
+            err = max(err, abs(got - planned))
+    if not missing:
+        writer.finish()
+    return AcquisitionReport(planned=len(by_index), recorded=len(writer.plan_indices), missing_plan_indices=missing,
+                             passes=passes, events=events, disconnected=disconnected, max_count_error=err)
+
+
+def _one_pass(writer, controller, cameras, names, plan, remaining: Sequence[PlannedFlash], tol_s, settle_s,
+              watchdog_s, on_frame, extra, by_index) -> list[dict]:
+    rev0 = remaining[0].revolution
+    table = [FlashCommand(f.revolution - rev0, f.encoder_count, f.plan_index) for f in remaining]
+    base = writer.next_trigger_index()
+    session = writer.begin_session(base, len(table), first_revolution=rev0,
+                                   plan_indices=[f.plan_index for f in remaining])
+    pairer = TriggerPairer(names, base_trigger=base, tol_s=tol_s)
+    t_wall0 = time.time()
+    written: list[dict] = []
+
+    def store_ready() -> None:
+        for fire, frames in pairer.pop_pairs():
+            slot = remaining[fire.table_index]
+            rev = rev0 + fire.revolution
+            pair = FramePair(
+                left=frames[names[0]].image, right=frames[names[1]].image,
+                trigger_index=fire.trigger_index,
+                angle_deg=360.0 * fire.encoder_count / plan.counts_per_rev,
+                encoder_count=fire.encoder_count, timestamp=t_wall0 + fire.time_s)
+            info = {"plan_index": slot.plan_index, "revolution": rev, "session": session["session"],
+                    "controller_time_s": fire.time_s,
+                    "camera_timestamps_s": [frames[n].timestamp_s for n in names]}
+            truth = frames[names[0]].meta.get("true_angle_deg")
+            if truth is not None:
+                info["true_angle_deg"] = float(truth) % 360.0
+            if extra is not None:
+                info.update(extra(fire, frames))
+            writer.add(pair, **info)
+            written.append(info)
+            if on_frame is not None:
+                on_frame(len(writer.plan_indices), len(by_index))
+
+    def close_pass(extra_events: list[dict] | None = None) -> list[dict]:
+        evs = pairer.finish()
+        store_ready()
+        for e in evs + (extra_events or []):
+            e = dict(e, session=session["session"])
+            kind = e.pop("kind")
+            writer.event(kind, **e)
+            e["kind"] = kind
+        return evs + (extra_events or [])
+
+    for n in names:
+        cameras[n].configure(exposure_us=plan.exposure_us, hardware_trigger=True)
+        cameras[n].start()
+    try:
+        controller.arm(table, pulse_width_us=plan.pulse_width_us, base_trigger=base)
+        last_activity = time.monotonic()
+        done_at = None
+        while True:
+            ev = controller.poll(0.01)
+            if isinstance(ev, FireEvent):
+                pairer.add_fire(ev)
+                last_activity = time.monotonic()
+            elif ev == "done":
+                pairer.mark_done()
+                done_at = time.monotonic()
+            elif isinstance(ev, str):
+                writer.event("controller_error", detail=ev, session=session["session"])
+            for n in names:
+                while (fr := cameras[n].grab(0.0)) is not None:
+                    pairer.add_frame(n, fr)
+                    last_activity = time.monotonic()
+            store_ready()
+            now = time.monotonic()
+            if done_at is not None and (pairer.settled() or now - done_at > settle_s):
+                break
+            if now - last_activity > watchdog_s:
+                writer.event("controller_timeout", session=session["session"],
+                             detail=f"no trigger or frame for {watchdog_s} s; pass stopped")
+                try:
+                    controller.disarm()
+                except DeviceError:
+                    pass
+                break
+    except DeviceDisconnected as e:
+        try:
+            controller.disarm()
+        except (DeviceError, OSError):
+            pass
+        info = {"kind": "device_disconnected", "device": e.device,
+                "detail": f"{e}; {len(written)} frame(s) of this pass stored; resume to take the rest"}
+        e.events = close_pass([info])
+        raise
+    finally:
+        for n in names:
+            try:
+                cameras[n].stop()
+            except (DeviceError, DeviceDisconnected):
+                pass
+    return close_pass()

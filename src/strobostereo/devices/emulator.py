@@ -1,0 +1,237 @@
+"""Python emulator of the reference strobe firmware (firmware/teensy41_strobe), served over a pty.
+
+It speaks the same line protocol (``serial_protocol``) as the firmware, on the slave end of a
+pseudo-terminal (``os.openpty``), so the pyserial client under test is exactly the one used with
+the real board. Its encoder is a :class:`~strobostereo.devices.spindle.VirtualSpindle` and its
+trigger outputs are Python callables (the simulated cameras' trigger inputs), called with
+``(t_s, true_angle_deg, pulse_us)``.
+
+Timing follows the firmware: after ``ARM`` it waits for the next index pulse Z (revolution 0
+of the flash table), then fires entry k when the hardware compare sees ``(rev_k, count_k)``; the
+count latched at the fire edge is reported in ``EVT FIRE``. ``time_scale`` runs the virtual clock
+faster than real time (``None``: as fast as the host reads).
+
+Fault injection, for the fault tests only: ``glitch_after={trigger_index: delay_s}`` adds one
+spurious edge on every trigger output ``delay_s`` after that trigger (a bouncing trigger line:
+the cameras see a duplicated trigger the firmware knows nothing about).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+import tty
+from typing import Callable
+
+from strobostereo.devices import serial_protocol as sp
+from strobostereo.devices.spindle import VirtualSpindle
+
+FIRMWARE_ID = "strobostereo-fw"
+MAX_TABLE = 4096
+FIRE_LATENCY_S = 1.0e-6  # compare-match to output edge, as on the Teensy (hardware, < 1 µs)
+
+Output = Callable[[float, float, float], None]
+
+
+class FirmwareEmulator:
+    def __init__(self, spindle: VirtualSpindle, *, time_scale: float | None = None,
+                 glitch_after: dict[int, float] | None = None):
+        self.spindle = spindle
+        self.cpr = spindle.counts_per_rev
+        self.time_scale = time_scale
+        self.glitch_after = dict(glitch_after or {})
+        self.outputs: list[Output] = []
+        self.pulse_us = 10.0
+        self.table: list[tuple[int, int]] = []
+        self.state = "IDLE"
+        self.fired = 0
+        self.trigger_counter = 0
+        self.errors: list[str] = []
+        self._vt = 0.0  # virtual time, s
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._disarm = threading.Event()
+        self._fire_thread: threading.Thread | None = None
+        self.master_fd, self.slave_fd = os.openpty()
+        tty.setraw(self.slave_fd)  # no echo, no CR/LF translation
+        self.port = os.ttyname(self.slave_fd)
+        self._reader = threading.Thread(target=self._serve, name="fw-emulator", daemon=True)
+        self._reader.start()
+
+    # --- wiring ---------------------------------------------------------------------------
+    def connect(self, output: Output) -> None:
+        """Wire a trigger output (a camera's trigger input)."""
+        self.outputs.append(output)
+
+    def now(self) -> float:
+        return self._vt
+
+    # --- serial side ----------------------------------------------------------------------
+    def _send(self, body: str) -> None:
+        data = sp.encode(body)
+        with self._lock:
+            try:
+                os.write(self.master_fd, data)
+            except OSError:
+                pass
+
+    def _serve(self) -> None:
+        buf = b""
+        while not self._stop.is_set():
+            try:
+                chunk = os.read(self.master_fd, 4096)
+            except OSError:
+                return
+            if not chunk:
+                return
+            buf += chunk
+            while b"\n" in buf:
+                line, buf = buf.split(b"\n", 1)
+                if line.strip():
+                    self._handle(line)
+
+    def _handle(self, line: bytes) -> None:
+        try:
+            body = sp.decode(line)
+        except sp.ChecksumError as e:
+            self._send(f"ERR E01 checksum {str(e)[:40].replace('$', '').replace('*', '')}")
+            return
+        verb, *args = body.split()
+        try:
+            reply = getattr(self, f"_cmd_{verb.upper()}", None)
+            if reply is None:
+                self._send(f"ERR E02 unknown command {verb}")
+                return
+            self._send(reply(*args))
+        except (TypeError, ValueError) as e:
+            self._send(f"ERR E03 bad argument {verb}: {e}".replace("*", "").replace("$", ""))
+
+    def _idle(self) -> None:
+        if self.state == "ARMED":
+            raise ValueError("not idle (DISARM first)")
+
+    # --- commands (docs/devices.md) -----------------------------------------------------------
+    def _cmd_ID(self):
+        return f"OK ID {FIRMWARE_ID} {sp.PROTOCOL_VERSION} CPR={self.cpr} MAX={MAX_TABLE}"
+
+    def _cmd_CPR(self, n):
+        self._idle()
+        n = int(n)
+        if n != self.cpr:
+            raise ValueError(f"encoder decodes {self.cpr} counts/rev, not {n}")
+        return f"OK CPR {n}"
+
+    def _cmd_PULSE(self, us):
+        self._idle()
+        v = float(us)
+        if not 0.1 <= v <= 10000:
+            raise ValueError("pulse width must be in 0.1..10000 us")
+        self.pulse_us = v
+        return f"OK PULSE {v:g}"
+
+    def _cmd_CLR(self):
+        self._idle()
+        self.table = []
+        return "OK CLR"
+
+    def _cmd_ADD(self, rev, count):
+        self._idle()
+        r, c = int(rev), int(count)
+        if r < 0 or not 0 <= c < self.cpr:
+            raise ValueError(f"need rev >= 0 and 0 <= count < {self.cpr}")
+        if self.table and (r, c) <= self.table[-1]:
+            raise ValueError("entries must increase in (rev, count)")
+        if len(self.table) >= MAX_TABLE:
+            return "ERR E05 table full"
+        self.table.append((r, c))
+        return f"OK ADD {len(self.table) - 1}"
+
+    def _cmd_ARM(self, base="0"):
+        self._idle()
+        if not self.table:
+            raise ValueError("flash table is empty")
+        self.trigger_counter = int(base)
+        self.fired = 0
+        self.state = "ARMED"
+        self._disarm.clear()
+        self._fire_thread = threading.Thread(target=self._fire_loop, name="fw-fire", daemon=True)
+        self._fire_thread.start()
+        return f"OK ARM {len(self.table)}"
+
+    def _cmd_DISARM(self):
+        self._disarm.set()
+        t = self._fire_thread
+        if t is not None and t is not threading.current_thread():
+            t.join(timeout=5)
+        self.state = "IDLE"
+        return "OK DISARM"
+
+    def _cmd_STAT(self):
+        rev, cnt = self.spindle.position_at(self._vt)
+        return (f"OK STAT state={self.state} fired={self.fired} of={len(self.table)} "
+                f"trig={self.trigger_counter} rev={rev} pos={cnt} err={len(self.errors)}")
+
+    def _cmd_TRIG(self):
+        return f"OK TRIG {self.trigger_counter}"
+
+    def _cmd_ERR(self):
+        errs, self.errors = self.errors, []
+        return "OK ERR " + (" ".join(errs) if errs else "none")
+
+    # --- the hardware timing, emulated --------------------------------------------------------
+    def _wait_until(self, t_virtual: float) -> bool:
+        """Advance the virtual clock to t; False if disarmed meanwhile."""
+        if self.time_scale is not None:
+            dt = (t_virtual - self._vt) / self.time_scale
+            if dt > 0 and self._disarm.wait(dt):
+                return False
+        self._vt = max(self._vt, t_virtual)
+        return not self._disarm.is_set()
+
+    def _fire_loop(self) -> None:
+        sp_ = self.spindle
+        r0 = sp_.position_at(self._vt)[0] + 1  # the next index pulse Z starts revolution 0
+        t = self._vt
+        pending_glitches: list[tuple[float, int]] = []
+        for k, (rev, count) in enumerate(self.table):
+            t = sp_.time_at_position(r0 + rev, count, after_s=t)
+            for tg, _ in [g for g in pending_glitches if g[0] <= t]:
+                self._edge(tg)
+            pending_glitches = [g for g in pending_glitches if g[0] > t]
+            if not self._wait_until(t):
+                return
+            t_edge = t + FIRE_LATENCY_S
+            r_l, c_l = sp_.position_at(t_edge)
+            idx = self.trigger_counter
+            self._edge(t_edge)
+            self.trigger_counter += 1
+            self.fired += 1
+            self._send(f"EVT FIRE {idx} {k} {r_l - r0} {c_l} {round(t_edge * 1e6)}")
+            if idx in self.glitch_after:
+                pending_glitches.append((t_edge + self.glitch_after[idx], idx))
+        for tg, _ in pending_glitches:
+            self._edge(tg)
+        self.state = "IDLE"
+        self._send(f"EVT DONE {self.fired}")
+
+    def _edge(self, t_s: float) -> None:
+        angle = self.spindle.angle_deg_at(t_s)
+        for out in self.outputs:
+            out(t_s, angle, self.pulse_us)
+
+    # --- teardown --------------------------------------------------------------------------
+    def close(self) -> None:
+        self._disarm.set()
+        self._stop.set()
+        for fd in (self.master_fd, self.slave_fd):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,151 @@
+"""Pair camera frames to controller triggers by trigger index, and catch miscounted triggers.
+
+Each camera stamps its frames with its hardware count of trigger edges (``trigger_counter``), so
+frame → trigger index is ``base + counter + slip``, never arrival order. ``slip`` starts at 0 and
+only changes when the camera's own exposure timestamp proves the count wrong:
+
+* a frame whose timestamp (mapped to the controller clock by the running median offset) matches
+  no controller FIRE within ``tol_s`` is a **spurious / duplicated trigger** (an extra edge on the
+  line): it is rejected and every later count of that camera is shifted back by one;
+* a frame that matches another FIRE than its count says is a **counter slip**, re-aligned;
+* a FIRE with no frame from a camera is a **dropped trigger** of that camera.
+
+Cameras without timestamps are paired by count alone (reported as ``timestamp_check: false``).
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections import deque
+
+from strobostereo.devices.protocols import CameraFrame, FireEvent
+
+
+class TriggerPairer:
+    def __init__(self, cameras=("left", "right"), base_trigger: int = 0, tol_s: float = 2e-4):
+        self.cameras = tuple(cameras)
+        self.base = int(base_trigger)
+        self.tol_s = float(tol_s)
+        self.fires: dict[int, FireEvent] = {}
+        self.done = False
+        self.events: list[dict] = []
+        self._pending = {c: deque() for c in self.cameras}
+        self._slip = {c: 0 for c in self.cameras}
+        self._dts = {c: deque(maxlen=9) for c in self.cameras}
+        self._matched: dict[str, dict[int, CameraFrame]] = {c: {} for c in self.cameras}
+        self._emitted: set[int] = set()
+        self._seen: dict[str, set[int]] = {c: set() for c in self.cameras}
+        self.timestamp_check = {c: True for c in self.cameras}
+
+    # --- inputs -------------------------------------------------------------------------------
+    def add_fire(self, ev: FireEvent) -> None:
+        if ev.trigger_index in self.fires:
+            self.events.append({"kind": "duplicated_trigger", "source": "controller",
+                                "trigger_index": ev.trigger_index,
+                                "detail": "controller reported the same trigger index twice; second report ignored"})
+            return
+        self.fires[ev.trigger_index] = ev
+        for c in self.cameras:
+            self._process(c)
+
+    def add_frame(self, camera: str, frame: CameraFrame) -> None:
+        self._pending[camera].append(frame)
+        self._process(camera)
+
+    def mark_done(self) -> None:
+        self.done = True
+        for c in self.cameras:
+            self._process(c)
+
+    # --- matching -----------------------------------------------------------------------------
+    def _process(self, cam: str) -> None:
+        q = self._pending[cam]
+        while q:
+            f = q[0]
+            idx = self.base + f.trigger_counter + self._slip[cam]
+            if f.timestamp_s is None or not f.timestamp_s:
+                self.timestamp_check[cam] = False
+                if idx in self.fires or self.done:
+                    q.popleft()
+                    self._accept(cam, idx, f, None)
+                    continue
+                return
+            dts = self._dts[cam]
+            if not dts:  # first frame: its count is trusted to set the clock offset
+                if idx not in self.fires:
+                    if self.done:
+                        q.popleft()
+                        self._reject(cam, f, idx, "no controller trigger with this index")
+                        continue
+                    return
+                q.popleft()
+                self._accept(cam, idx, f, f.timestamp_s - self.fires[idx].time_s)
+                continue
+            offset = statistics.median(dts)
+            t_ctrl = f.timestamp_s - offset
+            fire = self.fires.get(idx)
+            if fire is not None and abs(fire.time_s - t_ctrl) <= self.tol_s:
+                q.popleft()
+                self._accept(cam, idx, f, f.timestamp_s - fire.time_s)
+                continue
+            latest = max((e.time_s for e in self.fires.values()), default=float("-inf"))
+            if not self.done and latest < t_ctrl + self.tol_s:
+                return  # the FIRE that explains this frame may not have arrived yet
+            q.popleft()
+            cands = [j for j, e in self.fires.items() if abs(e.time_s - t_ctrl) <= self.tol_s]
+            j = min(cands, key=lambda j: abs(self.fires[j].time_s - t_ctrl)) if cands else None
+            if j is not None and j not in self._seen[cam]:
+                self.events.append({"kind": "trigger_counter_slip", "camera": cam, "trigger_index": j,
+                                    "camera_counter": f.trigger_counter, "shift": j - idx,
+                                    "detail": f"camera count said trigger {idx}; its timestamp says {j}"})
+                self._slip[cam] += j - idx
+                self._accept(cam, j, f, f.timestamp_s - self.fires[j].time_s)
+            else:
+                # An edge the controller never sent: a duplicated / spurious trigger.
+                self._slip[cam] -= 1
+                self._reject(cam, f, idx, "timestamp matches no controller trigger (spurious edge)")
+
+    def _accept(self, cam, idx, f, dt) -> None:
+        if idx in self._seen[cam]:
+            self._reject(cam, f, idx, "second frame for one trigger")
+            return
+        self._seen[cam].add(idx)
+        self._matched[cam][idx] = f
+        if dt is not None:
+            self._dts[cam].append(dt)
+
+    def _reject(self, cam, f, idx, why) -> None:
+        self.events.append({"kind": "duplicated_trigger", "source": "camera", "camera": cam,
+                            "camera_counter": f.trigger_counter, "would_be_trigger_index": idx,
+                            "camera_timestamp_s": f.timestamp_s, "detail": f"frame rejected: {why}"})
+
+    # --- outputs ------------------------------------------------------------------------------
+    def pop_pairs(self) -> list[tuple[FireEvent, dict[str, CameraFrame]]]:
+        """Triggers now complete in every camera, in trigger order (each returned once)."""
+        out = []
+        common = set(self.fires)
+        for c in self.cameras:
+            common &= set(self._matched[c])
+        for idx in sorted(common - self._emitted):
+            self._emitted.add(idx)
+            out.append((self.fires[idx], {c: self._matched[c].pop(idx) for c in self.cameras}))
+        return out
+
+    def settled(self) -> bool:
+        """True when no frame waits and every fire is paired (nothing more to expect)."""
+        return all(not q for q in self._pending.values()) and set(self.fires) <= self._emitted
+
+    def finish(self) -> list[dict]:
+        """Close the pass: flush pending frames, report every trigger not paired."""
+        self.mark_done()
+        for idx in sorted(set(self.fires) - self._emitted):
+            missing = [c for c in self.cameras if idx not in self._matched[c]]
+            ev = self.fires[idx]
+            self.events.append({"kind": "dropped_trigger", "trigger_index": idx, "table_index": ev.table_index,
+                                "cameras": missing,
+                                "detail": f"no frame from {', '.join(missing)} for trigger {idx}"})
+        for c in self.cameras:
+            for idx in sorted(set(self._matched[c]) - set(self.fires)):
+                self.events.append({"kind": "frame_without_trigger", "camera": c, "trigger_index": idx,
+                                    "detail": "camera frame for a trigger the controller did not report"})
+        return self.events
