@@ -1,0 +1,203 @@
+"""Chebyshev (minimax) reference-feature solver shared by circles, cylinders and lines.
+
+Minimum-zone (MZ), minimum-circumscribed (MC) and maximum-inscribed (MI) references are all
+minimax problems over the point-to-feature distances ``d_i(p)`` of a few shape parameters ``p``
+(centre for a circle, axis for a cylinder). They are solved by sequential linear programming
+(SLP; Carr & Ferreira 1995, "Verification of form tolerances part I/II", Precision Engineering
+17; the "limaçon"-linearised LP of ISO/TS 12181-1 Annex / Chetwynd 1985 is the first SLP step):
+
+* linearise ``d_i(p + δ) ≈ d_i + J_i·δ`` about the current parameters,
+* solve the linear minimax problem exactly with ``scipy.optimize.linprog`` (HiGHS),
+* accept the step under a trust region on the *exact* objective, and iterate to convergence.
+
+Near the optimum the LP picks the active (contact) set; the solution is then polished by solving
+the active-set equations ``d_k(p) = R_outer`` / ``d_k(p) = R_inner`` with Gauss–Newton, which gives
+the exact vertex of the non-linear problem (machine precision), and kept only if its exact
+objective is no worse.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from scipy.optimize import linprog
+
+from strobostereo.core.errors import InputError
+
+DistJac = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+KINDS = ("MZ", "MC", "MI")
+
+
+@dataclass(frozen=True)
+class ZoneSolution:
+    """Result of :func:`zone_fit` (lengths in the unit of the distances, here mm)."""
+
+    params: np.ndarray
+    r_outer: float  # max distance (MZ, MC); for MI the max distance as well
+    r_inner: float  # min distance
+    contacts_outer: np.ndarray  # indices of points on the outer boundary (LP active set)
+    contacts_inner: np.ndarray
+    iterations: int
+    polished: bool
+
+    @property
+    def zone(self) -> float:
+        return self.r_outer - self.r_inner
+
+
+def _objective(d: np.ndarray, kind: str) -> float:
+    if kind == "MZ":
+        return float(d.max() - d.min())
+    if kind == "MC":
+        return float(d.max())
+    return float(-d.min())
+
+
+def _lp_step(d, J, kind, trust):
+    """Solve the linearised minimax LP; return (δ, model objective, outer marginals, inner marginals).
+
+    The LP is posed in scaled variables (distances about their mean, divided by their spread;
+    Jacobian columns normalised) because HiGHS' feasibility tolerances are absolute (~1e-7): on
+    raw radii of 20 mm they would swamp a µm-sized zone.
+    """
+    n, k = J.shape
+    d0 = float(d.mean())
+    sc = max(float(np.abs(d - d0).max()), 1e-300)
+    cs = np.abs(J).max(axis=0)
+    cs[cs == 0] = 1.0
+    Js = J / cs  # δ = sc · y / cs
+    e = (d - d0) / sc
+    ts = trust * cs / sc
+    ones = np.ones((n, 1))
+    zeros = np.zeros((n, 1))
+    if kind == "MZ":
+        # x = [y, Ro, Ri]; min Ro − Ri; e + J y ≤ Ro; e + J y ≥ Ri
+        c = np.r_[np.zeros(k), 1.0, -1.0]
+        A = np.block([[Js, -ones, zeros], [-Js, zeros, ones]])
+        b = np.r_[-e, e]
+        nr = 2
+    elif kind == "MC":
+        c = np.r_[np.zeros(k), 1.0]
+        A = np.hstack([Js, -ones])
+        b = -e
+        nr = 1
+    else:  # MI: max Ri; e + J y ≥ Ri
+        c = np.r_[np.zeros(k), -1.0]
+        A = np.hstack([-Js, ones])
+        b = e
+        nr = 1
+    bounds = [(-t, t) for t in ts] + [(None, None)] * nr
+    res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs",
+                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
+    if res.status != 0:  # pragma: no cover - HiGHS on a bounded feasible LP
+        raise RuntimeError(f"linear programme failed: {res.message}")
+    m = -np.asarray(res.ineqlin.marginals)
+    if kind == "MZ":
+        mo, mi = m[:n], m[n:]
+        model = sc * float(res.fun)
+    elif kind == "MC":
+        mo, mi = m, np.zeros(n)
+        model = sc * float(res.fun) + d0
+    else:
+        mo, mi = np.zeros(n), m
+        model = sc * float(res.fun) - d0
+    return sc * res.x[:k] / cs, model, mo, mi
+
+
+def _polish(fun: DistJac, p, kind, outer, inner, iters=20):
+    """Gauss–Newton on the active-set equations d_k(p) = R (exact vertex of the minimax problem)."""
+    d, _ = fun(p)
+    ro = float(d[outer].mean()) if outer.size else 0.0
+    ri = float(d[inner].mean()) if inner.size else 0.0
+    k = p.size
+    x = np.r_[p, ro, ri]
+    for _ in range(iters):
+        d, J = fun(x[:k])
+        rows, res = [], []
+        for idx, col in ((outer, k), (inner, k + 1)):
+            if idx.size:
+                e = np.zeros((idx.size, k + 2))
+                e[:, :k] = J[idx]
+                e[:, col] = -1.0
+                rows.append(e)
+                res.append(d[idx] - x[col])
+        A = np.vstack(rows)
+        r = np.concatenate(res)
+        used = [c for c, idx in ((k, outer), (k + 1, inner)) if idx.size]
+        cols = list(range(k)) + used
+        step, *_ = np.linalg.lstsq(A[:, cols], -r, rcond=None)
+        x[cols] += step
+        if np.max(np.abs(step)) < 1e-16 * max(1.0, np.max(np.abs(x))):
+            break
+    return x[:k]
+
+
+def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 200, what: str = "points",
+             max_travel=None, label: str | None = None) -> ZoneSolution:
+    """Minimise the zone (MZ), the outer radius (MC) or maximise the inner radius (MI).
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(p) -> (d, J)``: distances (N,) of the points to the feature with parameters ``p``
+        and their Jacobian (N, k).
+    p0 : (k,) array
+        Start (usually the least-squares feature).
+    kind : {"MZ", "MC", "MI"}
+    trust0 : (k,) array
+        Initial trust-region half-widths per parameter.
+    max_travel : (k,) array, optional
+        If the parameters move further than this from ``p0`` the reference is declared undefined
+        (e.g. the maximum-inscribed circle of an open arc) and :class:`InputError` is raised.
+
+    Returns
+    -------
+    ZoneSolution
+    """
+    if kind not in KINDS:
+        raise ValueError(kind)
+    p = np.asarray(p0, dtype=float).copy()
+    trust = np.asarray(trust0, dtype=float).copy()
+    trust_min = trust * 1e-14
+    d, J = fun(p)
+    f = _objective(d, kind)
+    it = 0
+    for it in range(1, max_iter + 1):
+        delta, model, mo, mi = _lp_step(d, J, kind, trust)  # the LP at p names the active set
+        predicted = f - model
+        if predicted <= 64 * np.finfo(float).eps * max(1.0, float(np.abs(d).max())):
+            break  # first-order optimal: no descent direction within rounding
+        p_new = p + delta
+        d_new, J_new = fun(p_new)
+        f_new = _objective(d_new, kind)
+        rho = (f - f_new) / predicted
+        if rho > 0.1:
+            p, d, J, f = p_new, d_new, J_new, f_new
+            if max_travel is not None and np.any(np.abs(p - p0) > max_travel):
+                raise InputError(what, f"the {label or kind} reference is undefined for these points "
+                                 "(they do not surround the feature: open arc or too few points)")
+            if rho > 0.75 and np.any(np.abs(delta) >= 0.99 * trust):
+                trust *= 2.0
+        else:
+            trust = np.maximum(trust * 0.25, trust_min)
+            if np.all(trust <= trust_min * 1.0001):
+                break
+    tol_m = 1e-9
+    outer = np.flatnonzero(mo > tol_m)
+    inner = np.flatnonzero(mi > tol_m)
+    polished = False
+    if outer.size + inner.size > 0:
+        try:
+            pp = _polish(fun, p, kind, outer, inner)
+            dp, _ = fun(pp)
+            if np.all(np.isfinite(dp)) and _objective(dp, kind) <= f + 1e-15 * max(1.0, abs(f)):
+                p, d, f = pp, dp, _objective(dp, kind)
+                polished = True
+        except np.linalg.LinAlgError:  # pragma: no cover - singular active set, keep the SLP answer
+            pass
+    d, _ = fun(p)
+    return ZoneSolution(params=p, r_outer=float(d.max()), r_inner=float(d.min()),
+                        contacts_outer=outer, contacts_inner=inner, iterations=it, polished=polished)

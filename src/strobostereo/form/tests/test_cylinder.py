@@ -1,0 +1,114 @@
+"""Cylindricity (ISO 12180-1), sections, diameters, median-line straightness: synthetic known answers."""
+
+import numpy as np
+import pytest
+
+from strobostereo.core.errors import InputError
+from strobostereo.form import cylindricity, fit_lscy, median_line_straightness, reference_cylinder, split_sections
+
+
+def make_cylinder(n_sec=8, n_pt=90, R=12.0, A=0.0025, k=3, half=15.0, P0=(0.03, -0.02, 0.0),
+                  d=(0.0008, 0.0003, 1.0), taper=0.0, bend=0.0, extra=(0.0, 0)):
+    """Exact sections ⊥ the axis: r(t, s) = R + A cos(k t) + taper·s, centre offset bend·s² along u."""
+    d = np.asarray(d, float) / np.linalg.norm(d)
+    u = np.eye(3)[np.argmin(np.abs(d))]
+    u = u - (u @ d) * d
+    u /= np.linalg.norm(u)
+    v = np.cross(d, u)
+    t = 2 * np.pi * np.arange(n_pt) / n_pt
+    pts = []
+    for s in np.linspace(-half, half, n_sec):
+        r = R + A * np.cos(k * t) + taper * s + extra[0] * np.cos(extra[1] * t)
+        c = np.asarray(P0) + s * d + bend * s**2 * u
+        pts.append(c + r[:, None] * (np.cos(t)[:, None] * u + np.sin(t)[:, None] * v))
+    return np.vstack(pts), np.asarray(P0, float), d, u
+
+
+def _axis_distance(P, D, Q):
+    q = Q - P
+    return np.linalg.norm(q - (q @ D) * D)
+
+
+@pytest.mark.parametrize("direction", [(0.0008, 0.0003, 1.0), (1.0, 0.2, -0.3), (0.3, 1.0, 0.7)])
+def test_tilted_lobed_cylinder_exact(direction):
+    xyz, P0, d, _ = make_cylinder(d=direction)
+    for ref, radius in (("LSCY", 12.0), ("MZCY", 12.0), ("MCCY", 12.0025), ("MICY", 11.9975)):
+        rc = reference_cylinder(xyz, ref)
+        assert rc.CYLt_um == pytest.approx(5.0, abs=1e-6), ref
+        assert rc.radius_mm == pytest.approx(radius, abs=1e-10), ref
+        assert abs(abs(rc.axis_direction @ d) - 1) < 1e-14, ref
+        assert _axis_distance(rc.axis_point_mm, rc.axis_direction, P0) < 1e-9, ref
+    ls = reference_cylinder(xyz, "LSCY")
+    assert ls.CYLq_um == pytest.approx(2.5 / np.sqrt(2), abs=1e-9)
+
+
+def test_short_cylinder_axis_found():
+    # length < diameter: the axis is the *distinct* principal direction, not the largest one
+    xyz, P0, d, _ = make_cylinder(n_sec=4, half=2.0, d=(0.1, -0.05, 1.0))
+    P, D, r = fit_lscy(xyz)
+    assert abs(abs(D @ d) - 1) < 1e-13 and r == pytest.approx(12.0, abs=1e-10)
+
+
+def test_taper_gives_diameter_variation_and_cylt():
+    g, half = 1e-4, 15.0  # radius changes by 2 µm per 20 mm
+    xyz, *_ = make_cylinder(A=0.0, taper=g, half=half)
+    res = cylindricity(xyz, references=("LSCY", "MZCY"))
+    assert res["diameter_variation_um"] == pytest.approx(2e3 * 2 * g * half, abs=1e-6)
+    assert res["references"]["LSCY"].CYLt_um == pytest.approx(2e3 * g * half, abs=1e-6)
+    assert res["references"]["MZCY"].CYLt_um <= res["references"]["LSCY"].CYLt_um + 1e-9
+    assert res["STRt_LSLI_um"] < 1e-6 and res["STRt_MZLI_um"] < 1e-6
+    assert len(res["sections"]) == 8
+
+
+def test_bent_axis_straightness():
+    c, half, n = 2e-6, 15.0, 9  # centres on x = c s² (mm): sag c·half² = 0.45 µm
+    xyz, P0, d, u = make_cylinder(n_sec=n, A=0.0, bend=c, half=half, d=(0, 0, 1.0))
+    res = cylindricity(xyz, references=("LSCY",))
+    s = np.linspace(-half, half, n)
+    cent = np.array([x.centre_mm for x in res["sections"]])
+    off = c * s**2
+    np.testing.assert_allclose((cent - P0) @ u, off - 0 * off, atol=1e-9 + off.mean())  # up to a shift
+    # minimum-zone line: strip between the chord and the vertex, width c·half²
+    assert res["STRt_MZLI_um"] == pytest.approx(1e3 * c * half**2, rel=1e-6)
+    # least-squares line: parallel to z through the mean offset
+    assert res["STRt_LSLI_um"] == pytest.approx(2e3 * max(off.max() - off.mean(), off.mean()), rel=1e-6)
+
+
+def test_median_line_of_collinear_points_is_straight():
+    pts = np.c_[np.zeros(5), np.zeros(5), np.arange(5.0)] @ np.array([[1, 0, 0], [0, 0.6, 0.8], [0, -0.8, 0.6]])
+    out = median_line_straightness(pts)
+    assert out["STRt_LSLI_um"] < 1e-9 and out["STRt_MZLI_um"] < 1e-9
+
+
+def test_split_sections_falls_back_to_bins_for_a_helix():
+    t = np.linspace(0, 30, 1000)
+    groups = split_sections(t)
+    assert len(groups) == 10 and sum(len(g) for g in groups) == 1000
+    g2 = split_sections(np.repeat([0.0, 2.0, 4.0], 50) + 1e-12 * np.arange(150))
+    assert [len(g) for g in g2] == [50, 50, 50]
+
+
+def test_cylinder_upr_filter_per_section():
+    # 3 lobes plus a 400-lobe ripple; a 50 UPR filter on each section removes the ripple and
+    # passes the 3 lobes at exp(-π(α·3/50)²)
+    xyz, *_ = make_cylinder(n_sec=4, n_pt=1800, A=0.0025, extra=(0.001, 400))
+    assert reference_cylinder(xyz, "MZCY").CYLt_um > 6.0
+    res = cylindricity(xyz, references=("MZCY",), upr=50)
+    h3 = np.exp(-np.pi * (np.sqrt(np.log(2) / np.pi) * 3 / 50) ** 2)
+    assert res["references"]["MZCY"].CYLt_um == pytest.approx(5.0 * h3, abs=1e-6)
+
+
+def test_bad_cylinder_input():
+    with pytest.raises(InputError, match="at least 5"):
+        fit_lscy(np.zeros((4, 3)))
+    th = np.linspace(0, 2 * np.pi, 50, endpoint=False)
+    with pytest.raises(InputError, match="one plane"):
+        fit_lscy(np.c_[np.cos(th), np.sin(th), np.zeros(50)])
+    with pytest.raises(InputError, match="collinear"):
+        fit_lscy(np.c_[np.zeros(10), np.zeros(10), np.arange(10.0)])
+    xyz, *_ = make_cylinder()
+    xyz[3, 2] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        reference_cylinder(xyz, "MZCY", what="cyl.csv")
+    with pytest.raises(InputError, match="N×3"):
+        fit_lscy(np.zeros((10, 2)))
