@@ -25,31 +25,54 @@ The apparent (aliased) rotation frequency is :math:`f_a = f_s - iF = F/N = f_s/(
 apparent revolution, and :math:`N = F/(f_s - iF)`.
 
 *Mapping onto the seed.* Eq 10, :math:`1/F + T = i\,60/\mathrm{RPM}`, is (A)–(B) with the opposite
-sign of :math:`T` (a flash that *leads* by :math:`|T|`, i.e. backward apparent rotation).
+sign of :math:`T` (:math:`T_{seed} = -T`: a negative seed delay is a lagging flash).
 Eq 9, :math:`N = \mathrm{RPM}/(\mathrm{RPM} - 60F)`, is :math:`f_s/(f_s - F)`: for :math:`i = 1`
 that is the number of *spindle revolutions* per apparent revolution, :math:`iN + 1`, not the number
-of images (it counts one too many). Eq 11 as printed,
+of images, which is one fewer: at 90 RPM and N = 18 it gives 21.18° steps, not 20°. It should read
+:math:`N = 60F/(\mathrm{RPM} - 60\,iF)`. Eq 11 as printed,
 :math:`t = i\,60/\mathrm{RPM} - 60/(\mathrm{RPM} - N/\mathrm{RPM})`, subtracts 1/rpm from rpm; from
 eqs 9–10 it was meant to read :math:`t = i\,60/\mathrm{RPM} - 60/(\mathrm{RPM} - \mathrm{RPM}/N)`,
-and with the image count corrected it reads :math:`T = 60/(N\,\mathrm{RPM})` for every :math:`i`
-(eq B), :math:`-60/(N\,\mathrm{RPM})` in the seed's sign.
+and with the image count corrected it reads :math:`t = i\,60/\mathrm{RPM} - 1/F =
+-60/(N\,\mathrm{RPM})` for every :math:`i`, i.e. :math:`T = 60/(N\,\mathrm{RPM})` (eq B).
 
-*Encoder-position form.* The controller fires at count :math:`c_k` in revolution :math:`r_k`
-(revolutions counted from the first index pulse after arming). Flash :math:`k = mN + j` (repeat
-:math:`m`, angle :math:`j`) is at spindle position :math:`u_k = \varphi_0/360 + j/N + k i + m`
-revolutions (phase-shifting) or :math:`\varphi_0/360 + j/N + k i` (phase-locked, blocks of
-repeats). Its integer part is exact; the fraction is rounded to the nearest count,
-:math:`Q_k = \mathrm{round}(C(\varphi_0/360 + j/N)) + (ki + m)C`, :math:`r_k = \lfloor Q_k/C
-\rfloor`, :math:`c_k = Q_k \bmod C`. Both forms give the same flash to within half a count,
-:math:`|t_k - Q_k/(C f_s)| \le 1/(2 C f_s)`, and every angle is within
-:math:`180°/C` of uniform.
+*Stride.* More generally a flash every :math:`M/N` revolutions, :math:`M = iN + s` with
+:math:`\gcd(s, N) = 1`, also visits every one of the N angles once per :math:`M` revolutions
+(angle index :math:`j_k = kM \bmod N`), with :math:`F = N f_s/M` and :math:`T = s/(N f_s)`.
+:math:`s = 1` is the seed's slowly turning part (angles in order, one apparent revolution per N
+flashes); ``stride="auto"`` takes the smallest coprime :math:`M` the camera allows, which is
+shorter whenever the camera needs a fraction of a revolution more than :math:`i + 1/N`.
+
+*Camera and LED limits.* Flashes must be at least
+:math:`t_{min} = \max(1/\mathrm{fps},\ t_{exp} + t_{readout},\ \tau/D_{max})` apart (frame rate,
+non-overlapped exposure plus readout, LED mean duty :math:`\tau F \le D_{max}`); :math:`i` (and
+:math:`s`) is the smallest giving :math:`1/F \ge t_{min}`. The cameras are triggered
+:math:`L = \lceil t_{margin} C f_s\rceil` counts before the LED so their exposure (default
+:math:`L/(C f_s) + \tau + t_{margin}`) holds the whole pulse.
+
+*Encoder-position form.* The controller fires the LED at count :math:`c_k` in revolution
+:math:`r_k` (revolutions counted from the first index pulse after arming). Flash :math:`k` is at
+spindle position :math:`u_k = r_0 + \varphi_0/360 + kM/N` revolutions (phase-shifting; with
+:math:`(w_k, j_k) = \mathrm{divmod}(kM, N)`) or :math:`r_0 + \varphi_0/360 + j/N + k i`
+(phase-locked, blocks of ``averaging`` flashes at angle :math:`j`). The whole revolutions are
+exact; only the angle is rounded to the nearest count, :math:`Q_k = \mathrm{round}(C(\varphi_0/360
++ j_k/N)) + (r_0 + w_k)C`, :math:`r_k = \lfloor Q_k/C \rfloor`, :math:`c_k = Q_k \bmod C`
+(:math:`r_0 = 1` when the first camera trigger would precede the index pulse). Both forms give
+the same flash to within half a count, :math:`|t_k - Q_k/(C f_s)| \le 1/(2 C f_s)`, and every
+angle is within :math:`180°/C` of uniform (exactly uniform when N divides C).
 
 *Pulse width and blur.* A surface point at radius :math:`r` moves at :math:`v = \omega r = 2\pi f_s r`
 (mm/s), i.e. :math:`v\,s` px/s at :math:`s` px/mm, so a pulse :math:`\tau` smears it over
 :math:`b = 2\pi f_s r s \tau` px. The blur budget :math:`b_{max}` gives
 :math:`\tau_{max} = b_{max}/(2\pi f_s r s)`, and :math:`\tau f_s = b_{max}/(2\pi r s)` is the
 seed's "pulse width ratio" (pulse width as a fraction of the spindle period): constant angular
-blur, so the recommended pulse scales as 1/RPM. The LED's mean duty is :math:`\tau F \le D_{max}`.
+blur, so the recommended pulse scales as 1/RPM. The light per frame grows with :math:`\tau`
+(seed §3.3: shorter pulses "depress the contrast"), so the planner takes
+:math:`\tau = \mathrm{clip}(D_{max}\,t_{cam},\ \tau_{light},\ \tau_{max})`: as long as the blur
+budget allows, but not so long that the LED duty would slow the flashes below the camera's rate,
+and never shorter than the pulse that gives enough light, :math:`\tau_{light}` (``min_pulse_us``).
+If :math:`\tau_{light} > \tau_{max}` no pulse can meet both: the plan is refused
+(:class:`InfeasiblePlan`) with the largest RPM, the smallest blur budget or image scale, or the
+brighter LED that would make it feasible.
 """
 
 from __future__ import annotations

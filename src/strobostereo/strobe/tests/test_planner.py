@@ -285,3 +285,20 @@ def test_model_dump_round_trip():
     assert set(d["frames"][0]) >= {"index", "angle_deg", "encoder_count", "revolution", "time_s"}
     s2 = Schedule.model_validate(d)
     assert s2.frames == s.frames and s2.flash_hz == s.flash_hz
+
+
+@FAST
+@given(st.floats(1.0, 30000.0), st.integers(3, 72))
+def test_seed_eq9_counts_revolutions_not_images(rpm, N):
+    # with i = 1 our F (eq A) makes the seed's eq 9 give N + 1 (revolutions per apparent revolution) …
+    s = plan_schedule(rpm=rpm, images_per_rev=N, encoder=Encoder(lines=2048), camera_fps=1e-3 + rpm / 60 / 1.01,
+                      skip=1, blur_budget_px=1e3)
+    F = s.flash_hz
+    assert rpm / (rpm - 60 * F) == pytest.approx(N + 1, rel=1e-6)
+    # … while the corrected form N = 60F/(RPM − 60 i F) gives N, and corrected eq 11 gives −60/(N·RPM)
+    assert 60 * F / (rpm - 60 * 1 * F) == pytest.approx(N, rel=1e-6)
+    assert 1 * 60 / rpm - 1 / F == pytest.approx(-60 / (N * rpm), rel=1e-9)
+    # eq 9 taken literally (F = f_s (N−1)/N) steps 360/(N−1)°, i.e. N−1 images per apparent revolution
+    F_lit = rpm / 60 * (N - 1) / N
+    step_deg = 360 * ((rpm / 60 / F_lit) % 1)
+    assert step_deg == pytest.approx(360 / (N - 1), rel=1e-9)
