@@ -59,18 +59,23 @@ def bspline_gradients(coef: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @nb.njit(cache=True, inline="always")
 def _bs_eval(c, x, y):
+    # cubic B-spline basis β³ at offsets (Unser 1999, eq. 9), written as products for speed
     ix = int(math.floor(x))
     iy = int(math.floor(y))
     tx = x - ix
     ty = y - iy
-    wx0 = (1 - tx) ** 3 / 6.0
-    wx1 = (3 * tx**3 - 6 * tx**2 + 4) / 6.0
-    wx2 = (-3 * tx**3 + 3 * tx**2 + 3 * tx + 1) / 6.0
-    wx3 = tx**3 / 6.0
-    wy0 = (1 - ty) ** 3 / 6.0
-    wy1 = (3 * ty**3 - 6 * ty**2 + 4) / 6.0
-    wy2 = (-3 * ty**3 + 3 * ty**2 + 3 * ty + 1) / 6.0
-    wy3 = ty**3 / 6.0
+    sx = 1.0 - tx
+    tx2 = tx * tx
+    wx0 = sx * sx * sx * (1.0 / 6.0)
+    wx3 = tx2 * tx * (1.0 / 6.0)
+    wx1 = (2.0 / 3.0) - tx2 + 0.5 * tx2 * tx
+    wx2 = 1.0 - wx0 - wx1 - wx3
+    sy = 1.0 - ty
+    ty2 = ty * ty
+    wy0 = sy * sy * sy * (1.0 / 6.0)
+    wy3 = ty2 * ty * (1.0 / 6.0)
+    wy1 = (2.0 / 3.0) - ty2 + 0.5 * ty2 * ty
+    wy2 = 1.0 - wy0 - wy1 - wy3
     r0 = wx0 * c[iy - 1, ix - 1] + wx1 * c[iy - 1, ix] + wx2 * c[iy - 1, ix + 1] + wx3 * c[iy - 1, ix + 2]
     r1 = wx0 * c[iy, ix - 1] + wx1 * c[iy, ix] + wx2 * c[iy, ix + 1] + wx3 * c[iy, ix + 2]
     r2 = wx0 * c[iy + 1, ix - 1] + wx1 * c[iy + 1, ix] + wx2 * c[iy + 1, ix + 1] + wx3 * c[iy + 1, ix + 2]
@@ -89,6 +94,31 @@ def bspline_sample(c, xs, ys):
 
 # ------------------------------------------------------------------------------------------
 # IC-GN kernel
+@nb.njit(cache=True, inline="always")
+def _probe(bad, xw, yw, W_img, H_img):
+    if not (xw >= 1.0 and yw >= 1.0 and xw < W_img - 3 and yw < H_img - 3):  # also rejects NaN
+        return False
+    return not bad[int(yw), int(xw)]
+
+
+@nb.njit(cache=True, inline="always")
+def _inside(bad, xc, yc, a11, a12, a21, a22, M, W_img, H_img):
+    """Whether the warped subset lies in the usable right image.
+
+    The warped subset is a parallelogram, and unusable areas (outside the view, dilated by 8 px in
+    ``bad``) reach in from its boundary, so probing the boundary every ≤ 8 px is enough.
+    """
+    n = (2 * M + 7) // 8 + 1
+    for k in range(n + 1):
+        t = -M + (2.0 * M * k) / n
+        for s in (-M, M):
+            if not _probe(bad, xc + a11 * t + a12 * s, yc + a21 * t + a22 * s, W_img, H_img):
+                return False
+            if not _probe(bad, xc + a11 * s + a12 * t, yc + a21 * s + a22 * t, W_img, H_img):
+                return False
+    return True
+
+
 @nb.njit(cache=True)
 def _chol6(H, L):
     n = 6
@@ -122,7 +152,7 @@ def _chol_solve(L, b, x):
         x[i] = s / L[i, i]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=True)
 def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, p_out, res):
     """Register the subset centred on integer (x0, y0); writes p_out and res = (zncc, σ_u, iters, ok)."""
     n = 2 * M + 1
@@ -134,6 +164,8 @@ def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, 
     res[3] = 0.0
     for k in range(_NP):
         p_out[k] = p_in[k]
+        if not math.isfinite(p_in[k]):
+            return
     if x0 - M < 0 or y0 - M < 0 or x0 + M >= W_img or y0 + M >= H_img:
         return
     f = np.empty(N)
@@ -169,13 +201,14 @@ def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, 
             J[idx, 4] = gy * i
             J[idx, 5] = gy * j
             idx += 1
+    for k in range(N):  # one pass over the subset, lower triangle
+        for a in range(_NP):
+            ja = J[k, a]
+            for b in range(a + 1):
+                H[a, b] += ja * J[k, b]
     for a in range(_NP):
-        for b in range(a + 1):
-            s = 0.0
-            for k in range(N):
-                s += J[k, a] * J[k, b]
-            H[a, b] = s
-            H[b, a] = s
+        for b in range(a):
+            H[b, a] = H[a, b]
     L = np.zeros((_NP, _NP))
     if not _chol6(H, L):
         return
@@ -196,16 +229,14 @@ def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, 
         a12 = p[2]
         a21 = p[4]
         a22 = 1.0 + p[5]
+        if not _inside(bad, x0 + p[0], y0 + p[3], a11, a12, a21, a22, M, W_img, H_img):
+            return
         gm = 0.0
         idx = 0
         for j in range(-M, M + 1):
             for i in range(-M, M + 1):
                 xw = x0 + p[0] + a11 * i + a12 * j
                 yw = y0 + p[3] + a21 * i + a22 * j
-                if xw < 1.0 or yw < 1.0 or xw >= W_img - 3 or yw >= H_img - 3:
-                    return
-                if bad[int(yw), int(xw)]:
-                    return
                 v = _bs_eval(coef, xw, yw)
                 g[idx] = v
                 gm += v
@@ -263,33 +294,7 @@ def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, 
             return  # diverged: moved further than half a subset from its seed
     if not converged:
         return
-    # final residual and criterion at the converged p
-    a11 = 1.0 + p[1]
-    a12 = p[2]
-    a21 = p[4]
-    a22 = 1.0 + p[5]
-    gm = 0.0
-    idx = 0
-    for j in range(-M, M + 1):
-        for i in range(-M, M + 1):
-            xw = x0 + p[0] + a11 * i + a12 * j
-            yw = y0 + p[3] + a21 * i + a22 * j
-            if xw < 1.0 or yw < 1.0 or xw >= W_img - 3 or yw >= H_img - 3:
-                return
-            if bad[int(yw), int(xw)]:
-                return
-            v = _bs_eval(coef, xw, yw)
-            g[idx] = v
-            gm += v
-            idx += 1
-    gm /= N
-    dg2 = 0.0
-    for k in range(N):
-        g[k] -= gm
-        dg2 += g[k] * g[k]
-    if dg2 <= 1e-12:
-        return
-    dg = math.sqrt(dg2)
+    # criterion and residual from the last samples (warp differs from the converged one by < tol)
     ratio = df / dg
     c_znssd = 0.0
     ssr = 0.0

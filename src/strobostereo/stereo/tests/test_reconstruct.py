@@ -1,0 +1,84 @@
+import numpy as np
+import pytest
+
+from strobostereo.core import FramePair
+from strobostereo.core.errors import InputError
+from strobostereo.stereo import StereoReconstructor, reconstruct
+from strobostereo.stereo.triangulate import reproject
+from strobostereo.stereo.tests._synth import make_rig, render_plane
+
+
+@pytest.fixture(scope="module")
+def scene():
+    cal = make_rig()
+    L, R, Z = render_plane(cal, noise=0.003)
+    return cal, L, R, Z
+
+
+def test_triangulation_inverts_projection(scene):
+    """Points projected through the calibrated (distorted) cameras come back through rectify + Q."""
+    cal = scene[0]
+    rc = StereoReconstructor(cal, "fast", min_disparity=0, max_disparity=64)
+    rng = np.random.default_rng(0)
+    X = np.stack([rng.uniform(-40, 40, 50), rng.uniform(-30, 30, 50), rng.uniform(250, 350, 50)], 1)
+    uvL = cal.left.project(X)
+    uvR = cal.right.project(X, *_rt(cal))
+    import cv2
+
+    rl = cv2.undistortPoints(uvL.reshape(-1, 1, 2), cal.left.camera_matrix, cal.left.dist_coeffs,
+                             R=rc.rect.R1, P=rc.rect.P1).reshape(-1, 2)
+    rr = cv2.undistortPoints(uvR.reshape(-1, 1, 2), cal.right.camera_matrix, cal.right.dist_coeffs,
+                             R=rc.rect.R2, P=rc.rect.P2).reshape(-1, 2)
+    np.testing.assert_allclose(rl[:, 1], rr[:, 1], atol=1e-3)  # rectified: same row
+    P, dP = reproject(rl[:, 0], rl[:, 1], rl[:, 0] - rr[:, 0], rc.rect)
+    np.testing.assert_allclose(P, X, atol=1e-3)
+    # ∂X/∂d against a finite difference
+    P2, _ = reproject(rl[:, 0], rl[:, 1], rl[:, 0] - rr[:, 0] + 1e-3, rc.rect)
+    np.testing.assert_allclose((P2 - P) / 1e-3, dP, rtol=1e-3)
+
+
+def _rt(cal):
+    import cv2
+
+    return cv2.Rodrigues(cal.R)[0].ravel(), cal.T
+
+
+def test_precise_reconstruction_of_tilted_plane(scene):
+    cal, L, R, Z = scene
+    rec = reconstruct(FramePair(L, R), cal, mode="precise", depth_range_mm=(250, 350), step=4)
+    z = rec.depth.depth_mm
+    ok = np.isfinite(z)
+    assert ok.mean() > 0.3
+    err = z[ok] - Z[ok]
+    assert abs(np.mean(err)) < 0.005  # mm
+    s = np.nanmedian(rec.depth.sigma_mm[ok])
+    assert 0.5 < np.std(err) / s < 2.0  # σ propagated from σ_d is realistic
+    c = rec.cloud
+    assert len(c) > 1000 and np.all(np.isfinite(c.sigma_mm)) and np.all((c.confidence > 0) & (c.confidence <= 1))
+    # the cloud lies on the true plane Z = 300 + 0.05 X − 0.03 Y
+    plane = 300 + 0.05 * c.xyz_mm[:, 0] - 0.03 * c.xyz_mm[:, 1]
+    assert np.sqrt(np.mean((c.xyz_mm[:, 2] - plane) ** 2)) < 0.03
+
+
+def test_auto_range_matches_given_range(scene):
+    cal, L, R, Z = scene
+    rec = reconstruct(FramePair(L, R), cal, mode="fast")
+    ok = np.isfinite(rec.depth.depth_mm)
+    assert ok.mean() > 0.3
+    assert abs(np.median(rec.depth.depth_mm[ok] - Z[ok])) < 1.0
+
+
+def test_bad_inputs(scene):
+    cal, L, R, _ = scene
+    with pytest.raises(InputError, match="frame pair"):
+        FramePair(L, R[:, :-2])
+    with pytest.raises(InputError, match="calibration is for"):
+        reconstruct(FramePair(L[:, :-4], R[:, :-4]), cal, mode="fast", min_disparity=0, max_disparity=64)
+    Ln = L.copy()
+    Ln[10, 10] = np.nan
+    with pytest.raises(InputError, match="non-finite"):
+        reconstruct(FramePair(Ln, R), cal, mode="precise", min_disparity=0, max_disparity=64)
+    with pytest.raises(InputError, match="mode"):
+        StereoReconstructor(cal, "slow")
+    with pytest.raises(InputError, match="depth range"):
+        StereoReconstructor(cal, "fast", depth_range_mm=(300, 200))
