@@ -56,9 +56,10 @@ def _objective(d: np.ndarray, kind: str) -> float:
     return float(-d.min())
 
 
-def _lp_step(d, J, kind, trust):
-    """Solve the linearised minimax LP; return (δ, model objective, outer marginals, inner marginals).
+def _lp_step(d, J, kind, trust, io, ii):
+    """Solve the linearised minimax LP over the candidate points ``io`` (outer) and ``ii`` (inner).
 
+    Returns (δ, model objective, outer marginals, inner marginals), marginals as full-length arrays.
     The LP is posed in scaled variables (distances about their mean, divided by their spread;
     Jacobian columns normalised) because HiGHS' feasibility tolerances are absolute (~1e-7): on
     raw radii of 20 mm they would swamp a µm-sized zone.
@@ -68,26 +69,25 @@ def _lp_step(d, J, kind, trust):
     sc = max(float(np.abs(d - d0).max()), 1e-300)
     cs = np.abs(J).max(axis=0)
     cs[cs == 0] = 1.0
-    Js = J / cs  # δ = sc · y / cs
-    e = (d - d0) / sc
-    ts = trust * cs / sc
-    ones = np.ones((n, 1))
-    zeros = np.zeros((n, 1))
+    ts = trust * cs / sc  # δ = sc · y / cs
+    Jo, eo = J[io] / cs, (d[io] - d0) / sc
+    Ji, ei = J[ii] / cs, (d[ii] - d0) / sc
+    no, ni = len(io), len(ii)
     if kind == "MZ":
-        # x = [y, Ro, Ri]; min Ro − Ri; e + J y ≤ Ro; e + J y ≥ Ri
+        # x = [y, Ro, Ri]; min Ro − Ri; e + J y ≤ Ro (outer candidates); e + J y ≥ Ri (inner)
         c = np.r_[np.zeros(k), 1.0, -1.0]
-        A = np.block([[Js, -ones, zeros], [-Js, zeros, ones]])
-        b = np.r_[-e, e]
+        A = np.block([[Jo, -np.ones((no, 1)), np.zeros((no, 1))], [-Ji, np.zeros((ni, 1)), np.ones((ni, 1))]])
+        b = np.r_[-eo, ei]
         nr = 2
     elif kind == "MC":
         c = np.r_[np.zeros(k), 1.0]
-        A = np.hstack([Js, -ones])
-        b = -e
+        A = np.hstack([Jo, -np.ones((no, 1))])
+        b = -eo
         nr = 1
     else:  # MI: max Ri; e + J y ≥ Ri
         c = np.r_[np.zeros(k), -1.0]
-        A = np.hstack([-Js, ones])
-        b = e
+        A = np.hstack([-Ji, np.ones((ni, 1))])
+        b = ei
         nr = 1
     bounds = [(-t, t) for t in ts] + [(None, None)] * nr
     res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs",
@@ -95,16 +95,64 @@ def _lp_step(d, J, kind, trust):
     if res.status != 0:  # pragma: no cover - HiGHS on a bounded feasible LP
         raise RuntimeError(f"linear programme failed: {res.message}")
     m = -np.asarray(res.ineqlin.marginals)
+    mo, mi = np.zeros(n), np.zeros(n)
     if kind == "MZ":
-        mo, mi = m[:n], m[n:]
+        mo[io], mi[ii] = m[:no], m[no:]
         model = sc * float(res.fun)
     elif kind == "MC":
-        mo, mi = m, np.zeros(n)
+        mo[io] = m
         model = sc * float(res.fun) + d0
     else:
-        mo, mi = np.zeros(n), m
+        mi[ii] = m
         model = sc * float(res.fun) - d0
-    return sc * res.x[:k] / cs, model, mo, mi
+    delta = sc * res.x[:k] / cs
+    radii = d0 + sc * res.x[k:]  # [Ro, Ri] (MZ), [Ro] (MC) or [Ri] (MI), mm
+    return delta, model, mo, mi, radii
+
+
+def _lp_full(d, J, kind, trust):
+    """The linearised LP over *all* points, by constraint generation.
+
+    The points that can be active within the trust box are screened exactly
+    (:func:`_candidates`); if that leaves many, the LP is first solved over the extreme ones
+    and every point whose linearised constraint is violated at that solution is added, until
+    none is (the LP over the subset then equals the LP over all points).
+    """
+    n = len(d)
+    io, ii = _candidates(d, J, kind, trust)
+    kmax = max(64, n // 50)
+    if len(io) > kmax:
+        io = io[np.argsort(d[io])[-kmax:]]
+    if len(ii) > kmax:
+        ii = ii[np.argsort(d[ii])[:kmax]]
+    tol = 1e-12 * max(1.0, float(np.abs(d).max()))
+    while True:
+        delta, model, mo, mi, radii = _lp_step(d, J, kind, trust, io, ii)
+        lin = d + J @ delta
+        add_o = add_i = np.zeros(0, int)
+        if kind in ("MZ", "MC"):
+            v = np.flatnonzero(lin > radii[0] + tol)
+            add_o = v[np.argsort(lin[v])[-kmax:]]
+        if kind in ("MZ", "MI"):
+            v = np.flatnonzero(lin < radii[-1] - tol)
+            add_i = v[np.argsort(lin[v])[:kmax]]
+        if add_o.size == 0 and add_i.size == 0:
+            return delta, model, mo, mi
+        io = np.union1d(io, add_o)
+        ii = np.union1d(ii, add_i)
+
+
+def _candidates(d, J, kind, trust):
+    """Points that can bound the zone for some step inside the trust box (exact screening).
+
+    A step |δ_j| ≤ t_j changes d_i by at most b_i = Σ_j |J_ij| t_j, so a point further than
+    2·max(b) below the current maximum (above the minimum) cannot become active: the LP over the
+    candidates equals the LP over all points.
+    """
+    b = 2.0 * float((np.abs(J) @ trust).max())
+    io = np.flatnonzero(d >= d.max() - b) if kind in ("MZ", "MC") else np.zeros(0, int)
+    ii = np.flatnonzero(d <= d.min() + b) if kind in ("MZ", "MI") else np.zeros(0, int)
+    return io, ii
 
 
 def _polish(fun: DistJac, p, kind, outer, inner, iters=20):
@@ -166,7 +214,7 @@ def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 200, what: str
     f = _objective(d, kind)
     it = 0
     for it in range(1, max_iter + 1):
-        delta, model, mo, mi = _lp_step(d, J, kind, trust)  # the LP at p names the active set
+        delta, model, mo, mi = _lp_full(d, J, kind, trust)  # the LP at p names the active set
         predicted = f - model
         if predicted <= 64 * np.finfo(float).eps * max(1.0, float(np.abs(d).max())):
             break  # first-order optimal: no descent direction within rounding
@@ -179,8 +227,11 @@ def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 200, what: str
             if max_travel is not None and np.any(np.abs(p - p0) > max_travel):
                 raise InputError(what, f"the {label or kind} reference is undefined for these points "
                                  "(they do not surround the feature: open arc or too few points)")
-            if rho > 0.75 and np.any(np.abs(delta) >= 0.99 * trust):
-                trust *= 2.0
+            used = float(np.max(np.abs(delta) / trust))
+            if rho > 0.75 and used >= 0.99:
+                trust = trust * 2.0
+            else:  # shrink the box towards the step length: fewer candidate points next time
+                trust = np.maximum(trust * min(1.0, max(4.0 * used, 1e-3)), trust_min)
         else:
             trust = np.maximum(trust * 0.25, trust_min)
             if np.all(trust <= trust_min * 1.0001):
