@@ -71,7 +71,11 @@ class AcquisitionReport:
         return not self.missing_plan_indices
 
     def counts(self, kind: str) -> int:
-        return sum(1 for e in self.events if e["kind"] == kind)
+        """Distinct occurrences of ``kind``: one spurious edge seen by both cameras counts once."""
+        keys = {(e.get("session"), e.get("trigger_index", e.get("would_be_trigger_index")), e.get("detail")
+                 if e.get("trigger_index", e.get("would_be_trigger_index")) is None else None)
+                for e in self.events if e["kind"] == kind}
+        return len(keys)
 
     def summary(self) -> str:
         s = (f"{self.recorded}/{self.planned} frames recorded in {self.passes} pass(es); "

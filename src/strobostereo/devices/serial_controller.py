@@ -75,7 +75,7 @@ class SerialStrobeController(Device):
         ser = self._ser
         while True:
             try:
-                chunk = ser.read(256)
+                chunk = ser.read(max(1, ser.in_waiting))  # returns on the first byte, not on timeout
             except (serial.SerialException, OSError, TypeError, AttributeError) as e:
                 self._dead = str(e) or "port closed"
                 self._events.put("")

@@ -127,7 +127,8 @@ class SimCamera(CameraBase):
         self._edges = 0
         self._delivered = 0
         self._frame_id = 0
-        self.missed: list[int] = []
+        self.arms = 0
+        self.missed: list[tuple[int, int]] = []  # (arm number, trigger counter) of missed triggers
 
     def _do_configure(self, exposure_us: float, hardware_trigger: bool) -> None:
         if not hardware_trigger:
@@ -145,7 +146,7 @@ class SimCamera(CameraBase):
         # Arming resets the trigger counter (SFNC CounterReset on AcquisitionStart).
         self._edges = 0
         self._q = queue.Queue()
-        self.missed = []
+        self.arms += 1
 
     def trigger_input(self, t_s: float, angle_deg: float, pulse_us: float) -> None:
         """One edge on the trigger line (called by the controller's output)."""
@@ -154,7 +155,7 @@ class SimCamera(CameraBase):
         counter = self._edges
         self._edges += 1
         if counter in self.miss or (self.miss_prob > 0 and self._rng.random() < self.miss_prob):
-            self.missed.append(counter)
+            self.missed.append((self.arms - 1, counter))
             return
         ts = t_s + self.clock_offset_s + self._rng.normal(0.0, self.timestamp_jitter_s)
         self._q.put((counter, ts, angle_deg, pulse_us))

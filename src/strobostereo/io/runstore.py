@@ -230,10 +230,12 @@ class RunWriter:
 
     def finish(self) -> None:
         self.manifest.complete = True
-        self.flush()
+        self.flush(indent=2)
 
-    def flush(self) -> None:
-        write_json_atomic(self.root / MANIFEST, self.manifest.model_dump(by_alias=True, mode="json"))
+    def flush(self, indent: int | None = None) -> None:
+        # Rewritten after every frame: compact JSON (the C encoder) keeps that cheap for long runs;
+        # finish() writes it indented for people.
+        write_json_atomic(self.root / MANIFEST, self.manifest.model_dump(by_alias=True, mode="json"), indent=indent)
 
 
 def read_manifest(root: str | os.PathLike) -> Manifest:

@@ -1,0 +1,208 @@
+"""Fault tests of the acquisition chain (pty-emulated controller, simulated cameras, run store).
+
+Each ends with: no mispaired frame (both views re-rendered from the recorded true angle match
+exactly), nothing already written lost (image bytes unchanged), and a clear report (events and
+summary naming what happened).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from strobostereo.cli.acquire import build_plan
+from strobostereo.cli.main import main
+from strobostereo.devices import acquire, open_rig, parse_rig, plan_from_schedule
+from strobostereo.devices.sim_camera import SpeckleRenderer
+from strobostereo.devices.testing import check_run
+from strobostereo.io.runstore import RunWriter, read_manifest
+
+W, H = 40, 24
+
+
+def _cfg(n=18, rpm=90.0, time_scale=0.0):
+    return parse_rig({"spindle": {"rpm": rpm}, "plan": {"images_per_rev": n},
+                      "controller": {"time_scale": time_scale},
+                      "cameras": {"renderer": "speckle", "width_px": W, "height_px": H}})
+
+
+def _run(tmp_path, cfg, faults=None, name="run", writer=None):
+    plan_d = build_plan(cfg)
+    w = writer or RunWriter.create(tmp_path / name, rig=cfg.model_dump(mode="json"), plan=plan_d)
+    rig = open_rig(cfg, sim_faults=faults)
+    try:
+        rep = acquire(w, rig.controller, rig.cameras, plan_from_schedule(w.manifest.plan))
+    finally:
+        rig.close()
+    return w, rep, rig
+
+
+def _hashes(root):
+    m = read_manifest(root)
+    return {f.trigger_index: (hashlib.sha256((Path(root) / f.left).read_bytes()).hexdigest(),
+                              hashlib.sha256((Path(root) / f.right).read_bytes()).hexdigest()) for f in m.frames}
+
+
+RENDER = SpeckleRenderer(W, H, seed=0)
+
+
+def test_one_percent_dropped_triggers(tmp_path):
+    cfg = _cfg(n=100)
+    w, rep, rig = _run(tmp_path, cfg, faults={"left": {"miss_prob": 0.01}, "right": {"miss_prob": 0.01}})
+    missed = {(arm, n, c) for n, cam in rig.cameras.items() for arm, c in cam.missed}
+    assert missed, "the seed must produce at least one dropped trigger"
+    drops = [e for e in w.manifest.events if e["kind"] == "dropped_trigger"]
+    # every missed trigger is reported with the right trigger index and camera, and nothing else is
+    bases = {s["session"]: s["base_trigger"] for s in w.manifest.sessions}
+    expected = {}
+    for arm, n, c in missed:
+        expected.setdefault(bases[arm] + c, set()).add(n)
+    assert {e["trigger_index"]: set(e["cameras"]) for e in drops} == expected
+    # the lost slots were taken again with new trigger indices; the run is complete and correct
+    assert rep.complete and rep.passes >= 2
+    res = check_run(w.root, RENDER)
+    assert res["frames"] == 100 and res["complete"]
+    tr = w.trigger_report()
+    assert set(tr["missing_trigger_indices"]) == set(expected)
+    assert f"dropped triggers {len(expected)}" in rep.summary()
+
+
+def test_one_duplicated_trigger(tmp_path):
+    cfg = _cfg(n=18)
+    w, rep, _ = _run(tmp_path, cfg, faults={"glitch_after": {6: 2e-3}})
+    dup = [e for e in w.manifest.events if e["kind"] == "duplicated_trigger"]
+    # the spurious edge after trigger 6 is caught in both cameras and its frames rejected
+    assert {e["camera"] for e in dup} == {"left", "right"}
+    assert all(e["camera_counter"] == 7 for e in dup)
+    assert rep.complete and rep.passes == 1 and "duplicated 1" in rep.summary()
+    res = check_run(w.root, RENDER)  # would fail from trigger 7 on if the counts were not re-aligned
+    assert res["frames"] == 18 and res["max_count_error"] <= 1
+
+
+def test_duplicate_frame_never_overwrites_a_written_one(tmp_path):
+    import numpy as np
+
+    from strobostereo.core.frames import FramePair
+
+    w = RunWriter.create(tmp_path / "r", plan={})
+    a = np.full((4, 5), 7, np.uint16)
+    w.add(FramePair(a, a, trigger_index=3, angle_deg=1.0))
+    before = _hashes(w.root)
+    rec = w.add(FramePair(a + 1, a + 1, trigger_index=3, angle_deg=2.0))
+    assert rec.angle_deg == 1.0 and len(w.manifest.frames) == 1 and _hashes(w.root) == before
+    assert [e["kind"] for e in w.manifest.events] == ["duplicated_trigger"]
+
+
+def test_camera_disconnect_mid_run_then_resume(tmp_path):
+    cfg = _cfg(n=18)
+    w, rep, _ = _run(tmp_path, cfg, faults={"right": {"disconnect_after": 7}})
+    assert rep.disconnected == "camera 'right'" and not rep.complete
+    assert "right' disconnected" in rep.summary() and "--resume" in rep.summary()
+    ev = [e for e in w.manifest.events if e["kind"] == "device_disconnected"]
+    assert len(ev) == 1 and "resume" in ev[0]["detail"]
+    kept = _hashes(w.root)
+    assert 1 <= len(kept) <= 7 and not read_manifest(w.root).complete
+    check_run(w.root, RENDER)
+    # resume on a healthy rig: only the missing slots are taken, nothing written is touched
+    w2, rep2, _ = _run(tmp_path, cfg, writer=RunWriter.open(w.root))
+    assert rep2.complete
+    res = check_run(w.root, RENDER)
+    assert res["frames"] == 18 and res["slots"] == set(range(18))
+    after = _hashes(w.root)
+    assert all(after[k] == v for k, v in kept.items())
+
+
+def _cli(args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "strobostereo.cli.main", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+
+
+def test_kill_9_during_acquisition_then_resume(tmp_path):
+    rig = tmp_path / "rig.toml"
+    rig.write_text(f'[spindle]\nrpm = 60\n[controller]\ntime_scale = 1.0\n'
+                   f'[cameras]\nrenderer = "speckle"\nwidth_px = {W}\nheight_px = {H}\n')
+    run = tmp_path / "run"
+    p = _cli(["acquire", "--rig", str(rig), "-o", str(run)])
+    deadline = time.time() + 40
+    n = 0
+    while time.time() < deadline and p.poll() is None:
+        try:
+            n = len(json.loads((run / "manifest.json").read_text())["frames"])
+        except (OSError, ValueError, KeyError):
+            n = 0
+        if n >= 4:
+            break
+        time.sleep(0.01)
+    assert p.poll() is None, "acquisition ended before it could be killed"
+    p.send_signal(signal.SIGKILL)
+    p.wait(10)
+    assert p.returncode == -signal.SIGKILL
+    kept = _hashes(run)
+    assert 4 <= len(kept) < 18
+    rc = main(["acquire", "-o", str(run), "--resume", "--time-scale", "0"])
+    assert rc == 0
+    res = check_run(run, RENDER)
+    assert res["frames"] == 18 and res["complete"]
+    after = _hashes(run)
+    assert all(after[k] == v for k, v in kept.items())  # nothing already written was lost or changed
+    assert len(read_manifest(run).sessions) == 2
+
+
+CRASH = textwrap.dedent("""
+    import os, signal, sys
+    import strobostereo.io.runstore as rs
+    import strobostereo.io.images as im
+    WHERE, NAME = sys.argv[1], sys.argv[2]
+    real = rs.write_png_atomic
+    def crashing(path, img):
+        path = str(path)
+        if WHERE == "after_images" and path.endswith("right/" + NAME):
+            real(path, img)
+            os.kill(os.getpid(), signal.SIGKILL)      # images written, manifest update lost
+        if WHERE == "inside_write" and path.endswith("left/" + NAME):
+            with im.atomic_path(path) as tmp:
+                tmp.write_bytes(b"\\x89PNG half a file")
+                os.kill(os.getpid(), signal.SIGKILL)  # killed in the middle of writing an image
+        return real(path, img)
+    rs.write_png_atomic = crashing
+    from strobostereo.cli.main import main
+    sys.exit(main(sys.argv[3:]))
+""")
+
+
+@pytest.mark.parametrize("where, expect_event", [("after_images", "recovered_frame"),
+                                                 ("inside_write", "incomplete_frame_discarded")])
+def test_kill_9_while_writing_then_resume(tmp_path, where, expect_event):
+    rig = tmp_path / "rig.toml"
+    rig.write_text(f'[cameras]\nrenderer = "speckle"\nwidth_px = {W}\nheight_px = {H}\n')
+    run = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-c", CRASH, where, "000005.png", "acquire", "--rig", str(rig), "-o", str(run)],
+                       capture_output=True, timeout=60)
+    assert r.returncode == -signal.SIGKILL, r.stderr.decode()
+    m = read_manifest(run)
+    assert [f.trigger_index for f in m.frames] == [0, 1, 2, 3, 4]  # trigger 5's manifest update never happened
+    kept = _hashes(run)
+    if where == "inside_write":
+        assert list((run / "left").glob(".*.tmp")), "the half-written temporary file should be on disk"
+    assert main(["acquire", "-o", str(run), "--resume"]) == 0
+    m = read_manifest(run)
+    kinds = [e["kind"] for e in m.events]
+    assert expect_event in kinds
+    if where == "after_images":
+        assert 5 in [f.trigger_index for f in m.frames] and len(m.sessions) == 2
+        assert [e for e in m.events if e["kind"] == "recovered_frame"][0]["trigger_index"] == 5
+    else:
+        assert "partial_write_removed" in kinds and not list((run / "left").glob(".*.tmp"))
+    res = check_run(run, RENDER)
+    assert res["frames"] == 18 and res["complete"]
+    after = _hashes(run)
+    assert all(after[k] == v for k, v in kept.items())
