@@ -275,6 +275,8 @@ def solve_stereo(views: Sequence[ViewData], image_size: tuple[int, int], model: 
                                                     flags=cam_flags, criteria=_CRITERIA)
         cams.append((rms, K, D))
     (rms_l, K1, D1), (rms_r, K2, D2) = cams
+    # OpenCV 5 may hand back all 14 coefficients; the ones beyond the model are held at 0.
+    D1, D2 = _trim(D1, nd), _trim(D2, nd)
     if stereo_flags & cv2.CALIB_FIX_INTRINSIC:
         sflags = stereo_flags
     else:
@@ -282,6 +284,7 @@ def solve_stereo(views: Sequence[ViewData], image_size: tuple[int, int], model: 
     out = cv2.stereoCalibrateExtended(obj, pl, pr, K1, D1, K2, D2, image_size, None, None,
                                       flags=sflags, criteria=_CRITERIA)
     rms, K1, D1, K2, D2, R, T, _E, _F, rvecs, tvecs, _pve = out
+    D1, D2 = _trim(D1, nd), _trim(D2, nd)
     left = CameraModel(K1, D1.ravel(), image_size)
     right = CameraModel(K2, D2.ravel(), image_size)
     for v, rv, tv in zip(views, rvecs, tvecs):
@@ -291,6 +294,13 @@ def solve_stereo(views: Sequence[ViewData], image_size: tuple[int, int], model: 
     calib = StereoCalibration(left=left, right=right, R=R, T=T.ravel(), rms_px=float(rms),
                               per_view_rms_px=per_view, views_used=[v.name for v in views])
     return calib, (float(rms_l), float(rms_r))
+
+
+def _trim(D, nd):
+    D = np.asarray(D, float).ravel()
+    if np.any(np.abs(D[nd:]) > 1e-12):
+        raise RuntimeError(f"OpenCV returned non-zero distortion terms beyond the {nd}-term model: {D}")
+    return D[:nd].copy()
 
 
 def _project_pair(obj, rvec, tvec, left: CameraModel, right: CameraModel, R, T):

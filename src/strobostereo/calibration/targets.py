@@ -194,12 +194,13 @@ def _chessboard_classic(img, board):
                                       flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
     if not ok or c is None or len(c) != board.n_points:
         return None
-    # cornerSubPix half-window = a quarter of the square (clear of the neighbouring corners),
+    # cornerSubPix half-window = a fifth of the square (clear of the neighbouring corners and of
+    # the board edge: a quarter pulled an edge corner of right02.jpg 3 px off),
     # at most 11 (OpenCV's samples use 11 whatever the square size, which costs accuracy on
     # small squares: 0.277 against 0.215 px stereo RMS on OpenCV's 13 pairs).
     grid = c.reshape(board.rows, board.cols, 2)
     sq = float(np.median(np.linalg.norm(np.diff(grid, axis=1), axis=2)))
-    half = int(np.clip(sq / 4, 2, 11))
+    half = int(np.clip(sq / 5, 2, 11))
     c = cv2.cornerSubPix(img, c.astype(np.float32), (half, half), (-1, -1), _SUBPIX_CRITERIA)
     return Detection(np.arange(board.n_points), canonical_order(c.reshape(-1, 2).astype(np.float64), board), "classic")
 

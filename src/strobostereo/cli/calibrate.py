@@ -1,3 +1,109 @@
-"""CLI commands of this stage (registered on the shared app)."""
+"""``strobostereo calibrate``: boards → calib.json (+ HTML report), with a summary table."""
 
-from strobostereo.cli.app import app  # noqa: F401
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.table import Table
+
+from strobostereo.cli.app import app, console, err_console, progress
+from strobostereo.core.errors import InputError
+
+
+def run_calibration(folder: Path, board, left=None, right=None, model="brown", fix=(), outlier_k=3.0,
+                    detector="classic", jobs=1):
+    """Pair, detect (with a progress bar) and calibrate; returns a CalibrationResult."""
+    from strobostereo.calibration.stereo import calibrate, detect_pairs, pair_images
+
+    pairs = pair_images(folder, left, right)
+    with progress() as p:
+        task = p.add_task(f"detecting {board.kind} in {2 * len(pairs)} images", total=2 * len(pairs))
+        dets, size = detect_pairs(pairs, board, detector, jobs, on_image=lambda: p.advance(task))
+    with progress() as p:
+        p.add_task("solving (per camera, stereo, outliers, errors)", total=None)
+        return calibrate(dets, size, board, model, fix, outlier_k, source=str(folder))
+
+
+def summary_table(result) -> Table:
+    calib = result.calibration
+    se = calib.std_errors
+    t = Table(title=f"stereo calibration: RMS {calib.rms_px:.4f} px over {len(calib.views_used)} views")
+    t.add_column("parameter")
+    t.add_column("left", justify="right")
+    t.add_column("right", justify="right")
+    for k in ("fx", "fy", "cx", "cy"):
+        t.add_row(f"{k} (px)", f"{getattr(calib.left, k):.3f} ± {se['left'][k]:.3f}",
+                  f"{getattr(calib.right, k):.3f} ± {se['right'][k]:.3f}")
+    t.add_row("dist", " ".join(f"{v:.4g}" for v in calib.left.dist_coeffs),
+              " ".join(f"{v:.4g}" for v in calib.right.dist_coeffs))
+    t.add_row("camera RMS (px)", f"{result.per_camera_rms_px[0]:.4f}", f"{result.per_camera_rms_px[1]:.4f}")
+    t.add_row("T (mm)", " ".join(f"{v:.4f}" for v in calib.T), "± " + " ".join(f"{v:.4f}" for v in se["T_mm"]))
+    t.add_row("epipolar |Δy| mean/max (px)", f"{result.epipolar['mean_px']:.4f}", f"{result.epipolar['max_px']:.4f}")
+    return t
+
+
+def views_table(result) -> Table:
+    calib = result.calibration
+    t = Table(title="per-view reprojection RMS (px)")
+    t.add_column("view")
+    t.add_column("left", justify="right")
+    t.add_column("right", justify="right")
+    t.add_column("status")
+    for n, (l, r) in zip(calib.views_used, calib.per_view_rms_px):
+        t.add_row(n, f"{l:.4f}", f"{r:.4f}", "used")
+    for rej in calib.views_rejected:
+        t.add_row(rej["view"], "—" if rej["rms_px"] is None else f"{rej['rms_px']:.4f}", "", f"[red]rejected[/]: {rej['reason']}")
+    return t
+
+
+def emit(result, output: Path, report: Optional[Path], as_json: bool) -> None:
+    calib = result.calibration
+    calib.save(output)
+    if report is not None:
+        from strobostereo.report.calibration import calibration_report
+
+        with progress() as p:
+            p.add_task("writing report", total=None)
+            calibration_report(result, report)
+    if as_json:
+        typer.echo(json.dumps(calib.to_dict(), allow_nan=False))
+        return
+    console.print(views_table(result))
+    console.print(summary_table(result))
+    console.print(f"wrote {output}" + (f" and {report}" if report else ""))
+
+
+@app.command("calibrate")
+def calibrate_cmd(
+    folder: Path = typer.Argument(..., help="Folder with the left/right board images."),
+    board: str = typer.Option("chessboard", "--board", help="chessboard, charuco, circles or acircles."),
+    cols: int = typer.Option(9, "--cols", help="Inner corners (circles) per row."),
+    rows: int = typer.Option(6, "--rows", help="Inner corners (circles) per column."),
+    square_mm: float = typer.Option(25.0, "--square-mm", help="Square side / circle pitch in mm."),
+    marker_mm: Optional[float] = typer.Option(None, "--marker-mm", help="ChArUco marker side in mm (default 0.7 × square)."),
+    dictionary: str = typer.Option("DICT_5X5_100", "--dictionary", help="ChArUco ArUco dictionary."),
+    left: Optional[str] = typer.Option(None, "--left", help="Glob of the left images (relative to FOLDER)."),
+    right: Optional[str] = typer.Option(None, "--right", help="Glob of the right images (relative to FOLDER)."),
+    model: str = typer.Option("brown", "--model", help="brown (k1 k2 p1 p2 k3), rational (+k4–k6), thin-prism, rational-thin-prism."),
+    fix: list[str] = typer.Option([], "--fix", help="Parameter groups to fix: focal, aspect, principal-point, tangential, "
+                                                    "k1..k6, prism, same-focal, intrinsics (repeat or comma-separate)."),
+    outlier_k: float = typer.Option(3.0, "--outlier-k", help="Drop views with RMS > k × median."),
+    detector: str = typer.Option("classic", "--detector", help="Chessboard detector tried first: classic or sb."),
+    jobs: int = typer.Option(1, "--jobs", help="Detection threads."),
+    output: Path = typer.Option(Path("calib.json"), "-o", "--output", help="Calibration file to write."),
+    report: Optional[Path] = typer.Option(None, "--report", help="HTML report to write."),
+    as_json: bool = typer.Option(False, "--json", help="Print the calibration as JSON on stdout."),
+) -> None:
+    """Calibrate a stereo pair from board images: per camera, then the pair; outlier views dropped."""
+    from strobostereo.calibration.targets import Board
+
+    if not folder.is_dir():
+        raise InputError(str(folder), "image folder not found")
+    if jobs < 1:
+        raise InputError("--jobs", f"must be ≥ 1, got {jobs}")
+    b = Board(board, cols, rows, square_mm, marker_mm, dictionary)
+    result = run_calibration(folder, b, left, right, model, fix, outlier_k, detector, jobs)
+    emit(result, output, report, as_json)
