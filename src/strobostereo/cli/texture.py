@@ -1,3 +1,135 @@
-"""CLI commands of this stage (registered on the shared app)."""
+"""``strobostereo texture``: ISO 21920-2 profile or ISO 25178-2 areal parameters of a file.
 
-from strobostereo.cli.app import app  # noqa: F401
+A ``.csv`` file is a profile (``x_mm,z_um``); an ``.x3p`` file is an areal height map (or a
+profile, if its feature type is PRF).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from enum import Enum
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from strobostereo.cli.app import app, console, progress
+from strobostereo.core.errors import InputError
+
+
+class End(str, Enum):
+    ideal = "ideal"
+    truncated = "truncated"
+    periodic = "periodic"
+
+
+class Level(str, Enum):
+    plane = "plane"
+    mean = "mean"
+
+
+class Groove(str, Enum):
+    none = "none"
+    A1 = "A1"
+    A2 = "A2"
+
+
+def _num(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _profile_params(prof, lc_mm, ls_mm, end, robust, groove):
+    from strobostereo.texture.filters import select_cutoff
+    from strobostereo.texture.profile import UNITS, profile_parameters
+    from strobostereo.texture.step import groove_depth
+
+    settings = {"kind": "profile", "samples": int(prof.z_um.size), "dx_mm": prof.dx_mm, "end": end.value, "robust": robust}
+    if lc_mm is None:
+        lc_mm = select_cutoff(prof.z_um, prof.dx_mm, by="Ra")
+        settings["lc_source"] = "ISO 21920-3 / ISO 4288 from Ra"
+    settings["lc_mm"] = lc_mm
+    settings["ls_mm"] = ls_mm
+    vals = profile_parameters(prof.z_um, prof.dx_mm, lc_mm, ls_mm=ls_mm, end=end.value, robust=robust)
+    out = {k: (v, UNITS[k]) for k, v in vals.items()}
+    if groove != Groove.none:
+        g = groove_depth(prof, kind=groove.value)
+        out["groove_depth"] = (g["depth_um"], "um")
+        out["groove_width"] = (g["width_mm"], "mm")
+    return out, settings
+
+
+def _areal_params(hmap, lc_mm, level):
+    from strobostereo.texture.areal import UNITS, areal_parameters
+    from strobostereo.texture.filters import areal_gaussian
+
+    settings = {"kind": "areal", "shape": list(hmap.shape), "dx_mm": hmap.dx_mm, "dy_mm": hmap.dy_mm,
+                "level": level.value, "lc_mm": lc_mm}
+    groups = [["Sa", "Sq", "Sp", "Sv", "Sz", "Ssk", "Sku"], ["Sdq", "Sdr"], ["Sal", "Str"], ["Std"],
+              ["Smr", "Sdc", "Sk", "Spk", "Svk", "Smr1", "Smr2"]]
+    vals: dict = {}
+    with progress() as p:
+        if lc_mm is not None:
+            t = p.add_task("ISO 16610-61 areal Gaussian L-filter", total=1)
+            from strobostereo.core.maps import HeightMap
+            from strobostereo.texture.areal import prepare
+
+            z = prepare(hmap, level=level.value)
+            hmap = HeightMap(z - areal_gaussian(z, hmap.dx_mm, hmap.dy_mm, lc_mm), hmap.dx_mm, hmap.dy_mm)
+            p.advance(t)
+        task = p.add_task("areal parameters", total=len(groups))
+        for g in groups:
+            vals.update(areal_parameters(hmap, names=g, level=level.value))
+            p.advance(task)
+    return {k: (v, UNITS[k]) for k, v in vals.items()}, settings
+
+
+@app.command("texture")
+def texture(
+    file: Path = typer.Argument(..., help="Profile CSV (x_mm,z_um) or X3P height map."),
+    lc_mm: float = typer.Option(None, "--lc-mm", help="Cutoff λc in mm. Profiles: default chosen from Ra (ISO 4288). "
+                                "Maps: S-L filter (ISO 16610-61); default none (S-F surface)."),
+    ls_mm: float = typer.Option(None, "--ls-mm", help="Short-wave cutoff λs in mm (profiles; default: not applied)."),
+    end: End = typer.Option(End.ideal, "--end", help="λc end-effect policy (profiles), see docs/texture.md."),
+    robust: bool = typer.Option(False, "--robust", help="Robust Gaussian regression filter (ISO 16610-31)."),
+    level: Level = typer.Option(Level.plane, "--level", help="Reference surface for maps: LS plane or mean."),
+    groove: Groove = typer.Option(Groove.none, "--groove", help="Also report ISO 5436-1 groove depth/width (profiles)."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON to stdout only."),
+) -> None:
+    """Print every texture parameter with its unit (ISO 21920-2 for profiles, ISO 25178-2 for maps)."""
+    if lc_mm is not None and not (lc_mm > 0 and math.isfinite(lc_mm)):
+        raise InputError("--lc-mm", f"must be a positive length in mm, got {lc_mm}")
+    if ls_mm is not None and not (ls_mm > 0 and math.isfinite(ls_mm)):
+        raise InputError("--ls-mm", f"must be a positive length in mm, got {ls_mm}")
+    suffix = file.suffix.lower()
+    if not file.is_file():
+        raise InputError(str(file), "file not found")
+    if suffix == ".csv":
+        from strobostereo.io.profiles import read_profile_csv
+
+        params, settings = _profile_params(read_profile_csv(file), lc_mm, ls_mm, end, robust, groove)
+    elif suffix == ".x3p":
+        import x3pio
+
+        from strobostereo.io.x3p import _open, read_x3p, read_x3p_profile
+
+        if _open(file).feature_type == x3pio.FeatureType.PROFILE:
+            params, settings = _profile_params(read_x3p_profile(file), lc_mm, ls_mm, end, robust, groove)
+        else:
+            params, settings = _areal_params(read_x3p(file), lc_mm, level)
+    else:
+        raise InputError(str(file), f"unknown file type {suffix!r}; expected .csv (profile) or .x3p")
+    if as_json:
+        doc = {"file": str(file), "settings": settings,
+               "parameters": {k: {"value": _num(v), "unit": u} for k, (v, u) in params.items()}}
+        typer.echo(json.dumps(doc, indent=2, allow_nan=False))
+        return
+    tab = Table(title=f"{file.name}: {settings['kind']} texture parameters")
+    tab.add_column("parameter")
+    tab.add_column("value", justify="right")
+    tab.add_column("unit")
+    for k, (v, u) in params.items():
+        tab.add_row(k, "NaN" if not math.isfinite(v) else f"{v:.6g}", "µm" if u == "um" else u)
+    console.print(tab)
+    console.print(", ".join(f"{k}={v}" for k, v in settings.items()), highlight=False)
