@@ -18,7 +18,8 @@ _OPTION = {
     "exposure_us": "--exposure-us", "readout_us": "--readout-us", "led_max_duty": "--led-max-duty",
     "blur_budget_px": "--blur-px", "part_radius_mm": "--radius-mm", "px_per_mm": "--px-per-mm",
     "averaging": "--averaging", "phase_deg": "--phase-deg", "min_pulse_us": "--min-pulse-us", "skip": "--skip",
-    "stride": "--stride",
+    "stride": "--stride", "camera_min_exposure_us": "--min-exposure-us", "camera_max_exposure_us": "--max-exposure-us",
+    "trigger_margin_us": "--trigger-margin-us", "max_duration_s": "--max-duration-s",
 }
 
 def schedule_json(sch) -> dict:
@@ -41,6 +42,10 @@ def plan(
     px_per_mm: Optional[float] = typer.Option(None, "--px-per-mm", help="Image scale on the part (px/mm); default 100, noted."),
     led_max_duty: float = typer.Option(0.01, "--led-max-duty", help="LED's largest mean duty cycle, (0, 1]."),
     min_pulse_us: float = typer.Option(1.0, "--min-pulse-us", help="Shortest pulse giving enough light (µs)."),
+    min_exposure_us: float = typer.Option(0.0, "--min-exposure-us", help="Camera's shortest exposure (µs)."),
+    max_exposure_us: Optional[float] = typer.Option(None, "--max-exposure-us", help="Camera's longest exposure (µs)."),
+    trigger_margin_us: float = typer.Option(10.0, "--trigger-margin-us", help="Camera trigger latency/jitter allowance (µs)."),
+    max_duration_s: Optional[float] = typer.Option(None, "--max-duration-s", help="Refuse plans that take longer (s)."),
     averaging: int = typer.Option(1, "--averaging", help="Frames per angle."),
     phase_deg: float = typer.Option(0.0, "--phase-deg", help="Angle of the first flash after the index pulse Z."),
     skip: Optional[int] = typer.Option(None, "--skip", help="Force i, whole revolutions between flashes."),
@@ -66,6 +71,8 @@ def plan(
             exposure_us=exposure_us, readout_us=readout_us, led_max_duty=led_max_duty,
             blur_budget_px=blur_px, part_radius_mm=radius_mm, px_per_mm=px_per_mm, averaging=averaging,
             phase_deg=phase_deg, min_pulse_us=min_pulse_us, skip=skip, stride=stride,
+            camera_min_exposure_us=min_exposure_us, camera_max_exposure_us=max_exposure_us,
+            trigger_margin_us=trigger_margin_us, max_duration_s=max_duration_s,
         )
     except InfeasiblePlan:
         raise

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, field_validator
 
 from strobostereo.core.errors import InputError
 
@@ -52,6 +52,20 @@ class Encoder(BaseModel):
     lines: int
     decoding: int = 4
     index_count: int = 0  # the count the index pulse Z resets to (always 0 here)
+
+    @field_validator("lines")
+    @classmethod
+    def _lines(cls, v):  # also guards model_validate (a schedule read from JSON)
+        if v <= 0:
+            raise ValueError("encoder lines must be positive")
+        return v
+
+    @field_validator("decoding")
+    @classmethod
+    def _decoding(cls, v):
+        if v not in DECODINGS:
+            raise ValueError(f"decoding must be 1, 2 or 4, got {v}")
+        return v
 
     def __init__(self, lines=None, decoding=4, **kw):
         if lines is None:

@@ -299,6 +299,9 @@ def plan_schedule(
     trigger_margin_us: float = 10.0,
     skip: int | None = None,
     stride: int | Literal["auto"] = 1,
+    camera_min_exposure_us: float = 0.0,
+    camera_max_exposure_us: float | None = None,
+    max_duration_s: float | None = None,
 ) -> Schedule:
     """Plan when to flash the LED and trigger both cameras (seed §3.3, eqs 9–11 as re-derived in
     this module's docstring).
@@ -338,6 +341,11 @@ def plan_schedule(
         Phase-shifting only: each flash advances ``i + s/N`` revolutions, ``gcd(s, N) = 1``. The
         default ``s = 1`` is the seed's slowly turning part (angles in order); ``"auto"`` picks the
         shortest period the camera allows, visiting the angles out of order.
+    camera_min_exposure_us, camera_max_exposure_us : float, optional
+        The cameras' exposure range; the default exposure is raised to the minimum, and the pulse
+        (with the trigger lead and margin) must fit in the maximum.
+    max_duration_s : float, optional
+        Refuse schedules that take longer, suggesting the stride, frame rate or frame count that fit.
 
     Returns
     -------
@@ -387,6 +395,17 @@ def plan_schedule(
         if mode == "phase-locked" and skip < 1:
             raise InputError("skip", "phase-locked flashes need at least 1 revolution between them")
 
+    exp_min = _finite_pos("camera_min_exposure_us", camera_min_exposure_us, allow_zero=True) * 1e-6
+    exp_max = None if camera_max_exposure_us is None else _finite_pos("camera_max_exposure_us", camera_max_exposure_us) * 1e-6
+    if exp_max is not None and exp_max < exp_min:
+        raise InputError("camera_max_exposure_us", f"is below camera_min_exposure_us ({exp_min * 1e6:g} µs)")
+    if exp_given and (exposure_us * 1e-6 < exp_min * (1 - 1e-12) or (exp_max is not None and exposure_us * 1e-6 > exp_max * (1 + 1e-12))):
+        hi = "∞" if exp_max is None else f"{exp_max * 1e6:g}"
+        raise InputError("exposure_us", f"{exposure_us:g} µs is outside the camera's exposure range [{exp_min * 1e6:g}, {hi}] µs")
+    if max_duration_s is not None:
+        max_duration_s = _finite_pos("max_duration_s", max_duration_s)
+    if mode == "phase-locked" and stride != 1:
+        raise InputError("stride", "applies to phase-shifting schedules only")
     if stride != "auto":
         stride = _positive_int("stride", stride)
         if (N > 1 and (stride >= N or math.gcd(stride, N) != 1)) or (N == 1 and stride != 1):
@@ -412,8 +431,9 @@ def plan_schedule(
 
     # ---- pulse width: blur (and exposure) bound it above, brightness below -------------------
     tau_hi, why_hi = tau_blur, "blur budget"
-    if exp_given:
-        tau_exp = exposure_us * 1e-6 - lead_s - margin
+    exp_cap = exposure_us * 1e-6 if exp_given else exp_max  # the window the pulse must fit in
+    if exp_cap is not None:
+        tau_exp = exp_cap - lead_s - margin
         if tau_exp < tau_hi:
             tau_hi, why_hi = tau_exp, "exposure"
     if tau_hi < tau_lo * (1 - 1e-9):
@@ -431,7 +451,7 @@ def plan_schedule(
         else:
             sug["exposure (µs) ≥"] = (tau_lo + lead_s + margin) * 1e6
             problem = (
-                f"exposure {exposure_us:g} µs cannot hold a {tau_lo * 1e6:.4g} µs pulse plus the "
+                f"{'exposure' if exp_given else 'the camera maximum exposure'} {exp_cap * 1e6:g} µs cannot hold a {tau_lo * 1e6:.4g} µs pulse plus the "
                 f"{lead_s * 1e6:.4g} µs camera lead and {margin * 1e6:.4g} µs margin"
             )
         raise InfeasiblePlan("pulse width", problem, sug)
@@ -442,7 +462,7 @@ def plan_schedule(
     # As bright as the blur budget allows, but not so long that the LED duty would slow the flashes
     # below what the camera allows, and never below the brightness floor.
     tau = max(tau_lo, min(tau_hi, duty_max * t_cam0))
-    exp_s = exposure_us * 1e-6 if exp_given else lead_s + tau + margin
+    exp_s = exposure_us * 1e-6 if exp_given else max(lead_s + tau + margin, exp_min)
     t_cam = max(1.0 / fps, exp_s + readout_us * 1e-6)
     t_duty = tau / duty_max
     t_min = max(t_cam, t_duty)
@@ -522,6 +542,8 @@ def plan_schedule(
         delay = 0.0
         apparent = 0.0
         cycle = i
+    if max_duration_s is not None and duration > max_duration_s:
+        raise _too_long(locals())
     b = blur_px(rpm, tau * 1e6, radius, scale)
     speed_tol = 1.0 / (C * fs * frames[-1].time_s) if frames[-1].time_s > 0 else None
 
@@ -583,4 +605,54 @@ def plan_schedule(
         max_pulse_us=tau_blur * 1e6, min_pulse_us=tau_lo * 1e6, pulse_width_ratio=tau * fs,
         pulse_angle_deg=360.0 * tau * fs, quantisation_error_deg=qmax,
         quantisation_error_counts=qmax / (360.0 / C), frequency_form_speed_tolerance=speed_tol, notes=notes,
+    )
+
+
+def _too_long(v: dict) -> InfeasiblePlan:
+    """Refuse a schedule longer than ``max_duration_s``, with the stride, frame rate or frame count
+    that fit (each checked by re-planning)."""
+    N, fs, n, mode = v["N"], v["fs"], v["n_frames"], v["mode"]
+    t0, tau, limit = v["frames"][0].time_s, v["tau"], v["max_duration_s"]
+    base = dict(
+        rpm=v["rpm"], images_per_rev=N, encoder=v["encoder"], camera_fps=v["fps"], mode=mode,
+        exposure_us=v["exposure_us"], readout_us=v["readout_us"], led_max_duty=v["duty_max"],
+        blur_budget_px=v["budget"], part_radius_mm=v["radius"], px_per_mm=v["scale"], averaging=v["avg"],
+        phase_deg=v["phase"], min_pulse_us=v["tau_lo"] * 1e6, trigger_margin_us=v["margin"] * 1e6,
+        camera_min_exposure_us=v["exp_min"] * 1e6,
+        camera_max_exposure_us=None if v["exp_max"] is None else v["exp_max"] * 1e6,
+        stride=v["stride"], skip=v["skip"],
+    )
+
+    def fits(**kw) -> bool:
+        try:
+            return plan_schedule(**(base | kw)).duration_s <= limit
+        except InputError:
+            return False
+
+    sug: dict = {}
+    if mode == "phase-shifting" and v["stride"] != "auto" and v["skip"] is None and fits(stride="auto"):
+        sug["stride"] = "auto"
+    if n > 1 and limit > t0 + tau and v["skip"] is None:
+        # largest flash step (in 1/N or whole revolutions) that fits, then the frame rate it needs
+        p_ok = (limit - t0 - tau) / (n - 1)
+        if mode == "phase-shifting":
+            m_max = math.floor(p_ok * N * fs)
+            if v["stride"] == "auto":
+                M = next((m for m in range(m_max, 0, -1) if math.gcd(m, N) == 1), 0)
+            else:
+                M = m_max - ((m_max - v["stride"]) % N)
+            step = M / (N * fs)
+        else:
+            M = math.floor(p_ok * fs)
+            step = M / fs
+        if M >= 1:
+            fps_need = 1.0 / step * (1 + 1e-9)
+            if fps_need > v["fps"] and fits(camera_fps=fps_need):
+                sug["camera fps ≥"] = fps_need
+        k_max = int((limit - t0 - tau) // v["period"]) + 1
+        if k_max >= 1:
+            sug["frames (N × averaging) ≤"] = k_max
+    return InfeasiblePlan(
+        "max_duration_s", f"{n} frames take {v['duration']:.4g} s (flashes {v['period'] * 1e3:.4g} ms apart, "
+        f"first after {t0:.4g} s), over the {limit:g} s allowed", sug,
     )

@@ -302,3 +302,41 @@ def test_seed_eq9_counts_revolutions_not_images(rpm, N):
     F_lit = rpm / 60 * (N - 1) / N
     step_deg = 360 * ((rpm / 60 / F_lit) % 1)
     assert step_deg == pytest.approx(360 / (N - 1), rel=1e-9)
+
+
+def test_camera_exposure_range():
+    enc = Encoder(lines=2048)
+    s = plan_schedule(rpm=360, images_per_rev=18, encoder=enc, camera_fps=30, camera_min_exposure_us=1000)
+    assert s.exposure_us == pytest.approx(1000)  # raised to the camera's minimum
+    s = plan_schedule(rpm=90, images_per_rev=18, encoder=enc, camera_fps=30, camera_max_exposure_us=150)
+    assert s.exposure_us <= 150 + 1e-9 and s.pulse_width_us + s.camera_lead_us + 10 <= 150 + 1e-9
+    with pytest.raises(InfeasiblePlan, match="maximum exposure") as ei:
+        plan_schedule(rpm=360, images_per_rev=18, encoder=enc, camera_fps=30, camera_max_exposure_us=20, min_pulse_us=30)
+    need = ei.value.suggestions["exposure (µs) ≥"]
+    ok = plan_schedule(rpm=360, images_per_rev=18, encoder=enc, camera_fps=30, camera_max_exposure_us=need * 1.001,
+                       min_pulse_us=30)
+    assert ok.pulse_width_us >= 30
+    with pytest.raises(InputError, match="exposure range"):
+        plan_schedule(rpm=90, images_per_rev=18, encoder=enc, camera_fps=30, exposure_us=50, camera_min_exposure_us=100)
+
+
+@pytest.mark.parametrize("limit", [3.0, 2.0, 0.5])
+def test_max_duration_refusal_suggestions_are_feasible(limit):
+    kw = dict(rpm=360, images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30)
+    assert plan_schedule(**kw).duration_s > 3.0
+    with pytest.raises(InfeasiblePlan, match="max_duration_s") as ei:
+        plan_schedule(**kw, max_duration_s=limit)
+    sug = ei.value.suggestions
+    assert sug
+    if "stride" in sug:
+        assert plan_schedule(**kw, stride="auto", max_duration_s=limit).duration_s <= limit
+    if "camera fps ≥" in sug:
+        assert plan_schedule(**(kw | {"camera_fps": sug["camera fps ≥"]}), max_duration_s=limit).duration_s <= limit
+    n = sug["frames (N × averaging) ≤"]
+    s = plan_schedule(**kw)
+    assert s.frames[n - 1].time_s + s.pulse_width_us * 1e-6 <= limit < s.frames[n].time_s + s.pulse_width_us * 1e-6
+
+
+def test_stride_is_for_phase_shifting_only():
+    with pytest.raises(InputError, match="stride"):
+        plan_schedule(rpm=90, images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30, mode="phase-locked", stride="auto")
