@@ -74,7 +74,7 @@ def form(
             res = cylindricity(pts, YREFS, upr=upr, what=what)
             p.update(task, total=1, completed=1)
         params = cylinder_parameters(res)
-        extra = {}
+        extra = {"certified": {k: r.certified for k, r in res["references"].items() if r.certified is not None}}
     out = {"parameters": params, "feature": feature.value, "file": what, "n_points": int(len(pts)),
            "upr": upr, "notes": notes, **extra}
     if as_json:

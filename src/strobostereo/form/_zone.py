@@ -42,6 +42,8 @@ class ZoneSolution:
     contacts_inner: np.ndarray
     iterations: int
     polished: bool
+    converged: bool  # the last LP found no descent direction: first-order (Kuhn–Tucker) optimal
+
 
     @property
     def zone(self) -> float:
@@ -213,10 +215,12 @@ def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 200, what: str
     d, J = fun(p)
     f = _objective(d, kind)
     it = 0
+    converged = False
     for it in range(1, max_iter + 1):
         delta, model, mo, mi = _lp_full(d, J, kind, trust)  # the LP at p names the active set
         predicted = f - model
         if predicted <= 64 * np.finfo(float).eps * max(1.0, float(np.abs(d).max())):
+            converged = True
             break  # first-order optimal: no descent direction within rounding
         p_new = p + delta
         d_new, J_new = fun(p_new)
@@ -251,4 +255,5 @@ def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 200, what: str
             pass
     d, _ = fun(p)
     return ZoneSolution(params=p, r_outer=float(d.max()), r_inner=float(d.min()),
-                        contacts_outer=outer, contacts_inner=inner, iterations=it, polished=polished)
+                        contacts_outer=outer, contacts_inner=inner, iterations=it, polished=polished,
+                        converged=converged)

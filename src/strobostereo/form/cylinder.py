@@ -32,6 +32,9 @@ class ReferenceCylinder:
     ``axis_point_mm`` is the point of the axis nearest the centroid of the points;
     ``axis_direction`` is a unit vector. For MZCY ``radius_mm`` is the mean of the two zone
     cylinders, so that CYLp = CYLv = CYLt / 2; for MCCY CYLp = 0, for MICY CYLv = 0.
+    ``certified`` (MZCY/MCCY/MICY): the final linearised LP at the solution admits no descent
+    direction (first-order Kuhn–Tucker conditions, the cylinder analogue of the alternation
+    criterion) and every contact lies on its zone boundary; ``None`` for LSCY.
     """
 
     reference: str
@@ -47,6 +50,7 @@ class ReferenceCylinder:
     deviations_um: np.ndarray = field(repr=False)
     contacts_outer: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     contacts_inner: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    certified: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -176,6 +180,7 @@ def reference_cylinder(xyz, reference: str = "MZCY", what: str = "points") -> Re
     o, Q, p = _frame(xyz, what)
     a, r_ls, fun = _fit_ls_frame(p)
     outer = inner = np.zeros(0, int)
+    certified = None
     if reference == "LSCY":
         d, _ = fun(a)
         r = r_ls
@@ -187,6 +192,9 @@ def reference_cylinder(xyz, reference: str = "MZCY", what: str = "points") -> Re
         outer, inner = sol.contacts_outer, sol.contacts_inner
         d, _ = fun(a)
         r = {"MZCY": 0.5 * (d.max() + d.min()), "MCCY": d.max(), "MICY": d.min()}[reference]
+        tol = 1e-12 * max(1.0, float(d.max()))
+        on_boundary = not (np.any(d.max() - d[outer] > tol) or np.any(d[inner] - d.min() > tol))
+        certified = bool(sol.converged and on_boundary and (outer.size + inner.size) > 0)
     P, D = _to_world(o, Q, a)
     dev = (d - r) * 1e3
     return ReferenceCylinder(
@@ -195,6 +203,7 @@ def reference_cylinder(xyz, reference: str = "MZCY", what: str = "points") -> Re
         CYLt_um=float((d.max() - d.min()) * 1e3), CYLp_um=float(max(dev.max(), 0.0)) + 0.0,
         CYLv_um=float(max(-dev.min(), 0.0)) + 0.0, CYLq_um=float(np.sqrt(np.mean(dev**2))),
         deviations_um=dev, contacts_outer=np.asarray(outer, int), contacts_inner=np.asarray(inner, int),
+        certified=certified,
     )
 
 

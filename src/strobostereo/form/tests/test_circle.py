@@ -178,3 +178,21 @@ def test_collinear_nan_and_shape():
         fit_lsci(np.zeros((5, 3)))
     with pytest.raises(InputError, match="reference"):
         reference_circle(lobed(36, 3), "XXCI")
+
+
+def test_upr_filter_on_non_uniform_angles():
+    # jittered sampling angles: the profile is resampled (periodic linear interpolation) first
+    rng = np.random.default_rng(7)
+    n, k, A = 3600, 5, 0.003
+    th = np.sort(2 * np.pi * (np.arange(n) + rng.uniform(-0.4, 0.4, n)) / n)
+    r = 25.0 + A * np.cos(k * th)
+    xy = np.c_[0.1 + r * np.cos(th), r * np.sin(th)]
+    rc = reference_circle(upr_filter(xy, 50), "MZCI")
+    assert rc.RONt_um == pytest.approx(2e3 * A * float(gaussian_upr_transmission(k, 50)), abs=1e-4)
+
+
+def test_upr_filter_rejects_an_open_profile():
+    th = np.linspace(0, 4.0, 2000)
+    xy = np.c_[np.cos(th), np.sin(th)] * 10
+    with pytest.raises(InputError, match="not closed"):
+        upr_filter(xy, 50, what="arc.csv")

@@ -38,6 +38,7 @@ def test_tilted_lobed_cylinder_exact(direction):
         assert rc.radius_mm == pytest.approx(radius, abs=1e-10), ref
         assert abs(abs(rc.axis_direction @ d) - 1) < 1e-14, ref
         assert _axis_distance(rc.axis_point_mm, rc.axis_direction, P0) < 1e-9, ref
+        assert rc.certified is (None if ref == "LSCY" else True), ref
     ls = reference_cylinder(xyz, "LSCY")
     assert ls.CYLq_um == pytest.approx(2.5 / np.sqrt(2), abs=1e-9)
 
@@ -112,3 +113,29 @@ def test_bad_cylinder_input():
         reference_cylinder(xyz, "MZCY", what="cyl.csv")
     with pytest.raises(InputError, match="N×3"):
         fit_lscy(np.zeros((10, 2)))
+
+
+def test_minimax_cylinders_are_local_optima_on_a_noisy_part():
+    from strobostereo.form.cylinder import _dist_jac, _frame
+
+    rng = np.random.default_rng(4)
+    xyz, *_ = make_cylinder(n_sec=6, n_pt=60, A=0.002, k=2, d=(0.2, 0.1, 1.0))
+    xyz = xyz + 0.0005 * rng.standard_normal(xyz.shape)
+    o, Q, p = _frame(xyz, "t")
+    fun = _dist_jac(p)
+    for ref in ("MZCY", "MCCY", "MICY"):
+        rc = reference_cylinder(xyz, ref)
+        assert rc.certified, ref
+        # re-express the solution in the solver frame and perturb all four axis parameters
+        D = Q @ rc.axis_direction
+        D = D / D[2]
+        P = Q @ (rc.axis_point_mm - o)
+        P = P - P[2] * D
+        a = np.array([P[0], P[1], D[0], D[1]])
+        f = {"MZCY": lambda d: d.max() - d.min(), "MCCY": lambda d: d.max(), "MICY": lambda d: -d.min()}[ref]
+        f0 = f(fun(a)[0])
+        want = {"MZCY": rc.outer_radius_mm - rc.inner_radius_mm, "MCCY": rc.outer_radius_mm, "MICY": -rc.inner_radius_mm}[ref]
+        assert f0 == pytest.approx(want, abs=1e-12), ref
+        for step in (1e-5, 1e-7):
+            for _ in range(100):
+                assert f(fun(a + step * rng.standard_normal(4) * [1, 1, 0.05, 0.05])[0]) >= f0 - 1e-13
