@@ -99,7 +99,7 @@ def plan(
         ("frames", f"{len(sch.frames)}"),
         ("revolutions / duration", f"{sch.revolutions} / {sch.duration_s:.4g} s"),
         ("min frame interval (camera, duty)", f"{sch.min_frame_interval_s * 1e3:.4g} ms"),
-        ("pulse width", f"{sch.pulse_width_us:.4g} µs (blur-limited max {sch.max_pulse_us:.4g} µs)"),
+        ("pulse width", f"{sch.pulse_width_us:.4g} µs, set by {sch.pulse_limited_by} (blur-limited max {sch.max_pulse_us:.4g} µs)"),
         ("blur", f"{sch.blur_px:.3g} px (budget {sch.blur_budget_px:g} px)"),
         ("surface speed ω·r", f"{sch.surface_speed_mm_s:.4g} mm/s at {sch.px_per_mm:g} px/mm"),
         ("pulse width ratio τ·f_s", f"{sch.pulse_width_ratio:.3g} rev ({sch.pulse_angle_deg:.3g}°)"),

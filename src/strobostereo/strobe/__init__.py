@@ -17,6 +17,7 @@ from strobostereo.strobe.planner import (
     max_pulse_width_us,
     phase_shift_flash_hz,
     plan_schedule,
+    recommend_pulse_width,
 )
 
 __all__ = [
@@ -31,4 +32,5 @@ __all__ = [
     "max_pulse_width_us",
     "phase_shift_flash_hz",
     "plan_schedule",
+    "recommend_pulse_width",
 ]

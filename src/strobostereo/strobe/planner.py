@@ -83,6 +83,7 @@ import os
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from strobostereo.core.errors import InputError
@@ -193,6 +194,7 @@ class Schedule(BaseModel):
     duty: float  # τ F
     surface_speed_mm_s: float  # ω r
     max_pulse_us: float  # longest pulse inside the blur budget
+    pulse_limited_by: str  # "blur budget", "exposure", "LED duty at the camera rate" or "brightness (min_pulse_us)"
     min_pulse_us: float
     pulse_width_ratio: float  # τ f_s, the seed's pulse width ratio (fraction of a revolution)
     pulse_angle_deg: float  # angle swept during the pulse
@@ -273,6 +275,29 @@ def blur_px(rpm: float, pulse_width_us: float, part_radius_mm: float, px_per_mm:
 def max_pulse_width_us(rpm: float, blur_budget_px: float, part_radius_mm: float, px_per_mm: float) -> float:
     """Longest pulse that keeps the blur within ``blur_budget_px``: ``b / (2π f_s r s)``, in µs."""
     return blur_budget_px / (2 * math.pi * (rpm / 60.0) * part_radius_mm * px_per_mm) * 1e6
+
+
+def recommend_pulse_width(
+    rpms, blur_budget_px: float = 0.5, part_radius_mm: float = 1.5875, px_per_mm: float = DEFAULT_PX_PER_MM,
+    camera_fps: float = 30.0, led_max_duty: float = 0.01, min_pulse_us: float = 1.0,
+) -> list[dict]:
+    """Recommended LED pulse per RPM (the seed's "pulse width ratio", §3.3), as :func:`plan_schedule`
+    chooses it: ``τ = clip(D_max / fps, τ_light, b_max / (2π f_s r s))``.
+
+    Returns one dict per RPM with ``rpm, pulse_width_us, max_pulse_us, blur_px, pulse_width_ratio``
+    (τ·f_s, a fraction of a revolution), ``pulse_angle_deg`` and ``limited_by``. An RPM at which no
+    pulse meets the blur budget at ``min_pulse_us`` raises :class:`InfeasiblePlan`.
+    """
+    out = []
+    for rpm in np.atleast_1d(np.asarray(rpms, dtype=float)):
+        s = plan_schedule(rpm=float(rpm), images_per_rev=1, encoder=Encoder(lines=1, decoding=1), camera_fps=camera_fps,
+                          mode="phase-locked", led_max_duty=led_max_duty, blur_budget_px=blur_budget_px,
+                          part_radius_mm=part_radius_mm, px_per_mm=px_per_mm, min_pulse_us=min_pulse_us,
+                          trigger_margin_us=0.0)
+        out.append(dict(rpm=s.rpm, pulse_width_us=s.pulse_width_us, max_pulse_us=s.max_pulse_us, blur_px=s.blur_px,
+                        pulse_width_ratio=s.pulse_width_ratio, pulse_angle_deg=s.pulse_angle_deg,
+                        limited_by=s.pulse_limited_by))
+    return out
 
 
 def phase_shift_flash_hz(rpm: float, images_per_rev: int, skip: int) -> float:
@@ -413,6 +438,15 @@ def plan_schedule(
     elif skip is not None:
         raise InputError("skip", "cannot be combined with stride 'auto' (auto picks i and s together)")
 
+    # the validated inputs, for re-planning the suggestions of a refusal
+    inputs = dict(
+        rpm=rpm, images_per_rev=N, encoder=encoder, camera_fps=fps, mode=mode, exposure_us=exposure_us,
+        readout_us=readout_us, led_max_duty=duty_max, blur_budget_px=budget, part_radius_mm=radius,
+        px_per_mm=scale, averaging=avg, phase_deg=phase, min_pulse_us=tau_lo * 1e6,
+        trigger_margin_us=margin * 1e6, skip=skip, stride=stride, camera_min_exposure_us=exp_min * 1e6,
+        camera_max_exposure_us=None if exp_max is None else exp_max * 1e6,
+    )
+
     C = encoder.counts_per_rev
     if C < N:
         raise InfeasiblePlan(
@@ -462,6 +496,12 @@ def plan_schedule(
     # As bright as the blur budget allows, but not so long that the LED duty would slow the flashes
     # below what the camera allows, and never below the brightness floor.
     tau = max(tau_lo, min(tau_hi, duty_max * t_cam0))
+    if tau_lo >= min(tau_hi, duty_max * t_cam0):
+        limited_by = "brightness (min_pulse_us)"
+    elif tau_hi <= duty_max * t_cam0:
+        limited_by = why_hi
+    else:
+        limited_by = "LED duty at the camera rate"
     exp_s = exposure_us * 1e-6 if exp_given else max(lead_s + tau + margin, exp_min)
     t_cam = max(1.0 / fps, exp_s + readout_us * 1e-6)
     t_duty = tau / duty_max
@@ -543,7 +583,7 @@ def plan_schedule(
         apparent = 0.0
         cycle = i
     if max_duration_s is not None and duration > max_duration_s:
-        raise _too_long(locals())
+        raise _too_long(inputs, max_duration_s, frames[0].time_s, tau, period, duration)
     b = blur_px(rpm, tau * 1e6, radius, scale)
     speed_tol = 1.0 / (C * fs * frames[-1].time_s) if frames[-1].time_s > 0 else None
 
@@ -602,26 +642,17 @@ def plan_schedule(
         min_frame_interval_s=t_min, camera_limited=camera_limited,
         exposure_us=exp_s * 1e6, readout_us=readout_us, camera_lead_us=lead_s * 1e6,
         camera_lead_counts=lead_counts, duty=tau * F, surface_speed_mm_s=v_mm_s,
-        max_pulse_us=tau_blur * 1e6, min_pulse_us=tau_lo * 1e6, pulse_width_ratio=tau * fs,
+        max_pulse_us=tau_blur * 1e6, pulse_limited_by=limited_by, min_pulse_us=tau_lo * 1e6, pulse_width_ratio=tau * fs,
         pulse_angle_deg=360.0 * tau * fs, quantisation_error_deg=qmax,
         quantisation_error_counts=qmax / (360.0 / C), frequency_form_speed_tolerance=speed_tol, notes=notes,
     )
 
 
-def _too_long(v: dict) -> InfeasiblePlan:
-    """Refuse a schedule longer than ``max_duration_s``, with the stride, frame rate or frame count
-    that fit (each checked by re-planning)."""
-    N, fs, n, mode = v["N"], v["fs"], v["n_frames"], v["mode"]
-    t0, tau, limit = v["frames"][0].time_s, v["tau"], v["max_duration_s"]
-    base = dict(
-        rpm=v["rpm"], images_per_rev=N, encoder=v["encoder"], camera_fps=v["fps"], mode=mode,
-        exposure_us=v["exposure_us"], readout_us=v["readout_us"], led_max_duty=v["duty_max"],
-        blur_budget_px=v["budget"], part_radius_mm=v["radius"], px_per_mm=v["scale"], averaging=v["avg"],
-        phase_deg=v["phase"], min_pulse_us=v["tau_lo"] * 1e6, trigger_margin_us=v["margin"] * 1e6,
-        camera_min_exposure_us=v["exp_min"] * 1e6,
-        camera_max_exposure_us=None if v["exp_max"] is None else v["exp_max"] * 1e6,
-        stride=v["stride"], skip=v["skip"],
-    )
+def _too_long(base: dict, limit: float, t0: float, tau: float, period: float, duration: float) -> InfeasiblePlan:
+    """Refuse a schedule longer than ``limit`` s, with the stride, frame rate or frame count that
+    fit (each checked by re-planning from ``base``, the validated inputs)."""
+    N, mode, stride, skip = base["images_per_rev"], base["mode"], base["stride"], base["skip"]
+    fs, fps, n = base["rpm"] / 60.0, base["camera_fps"], base["images_per_rev"] * base["averaging"]
 
     def fits(**kw) -> bool:
         try:
@@ -630,29 +661,29 @@ def _too_long(v: dict) -> InfeasiblePlan:
             return False
 
     sug: dict = {}
-    if mode == "phase-shifting" and v["stride"] != "auto" and v["skip"] is None and fits(stride="auto"):
+    if mode == "phase-shifting" and stride != "auto" and skip is None and fits(stride="auto"):
         sug["stride"] = "auto"
-    if n > 1 and limit > t0 + tau and v["skip"] is None:
+    if n > 1 and limit > t0 + tau and skip is None:
         # largest flash step (in 1/N or whole revolutions) that fits, then the frame rate it needs
         p_ok = (limit - t0 - tau) / (n - 1)
         if mode == "phase-shifting":
             m_max = math.floor(p_ok * N * fs)
-            if v["stride"] == "auto":
+            if stride == "auto":
                 M = next((m for m in range(m_max, 0, -1) if math.gcd(m, N) == 1), 0)
             else:
-                M = m_max - ((m_max - v["stride"]) % N)
+                M = m_max - ((m_max - stride) % N)
             step = M / (N * fs)
         else:
             M = math.floor(p_ok * fs)
             step = M / fs
         if M >= 1:
             fps_need = 1.0 / step * (1 + 1e-9)
-            if fps_need > v["fps"] and fits(camera_fps=fps_need):
+            if fps_need > fps and fits(camera_fps=fps_need):
                 sug["camera fps ≥"] = fps_need
-        k_max = int((limit - t0 - tau) // v["period"]) + 1
+        k_max = int((limit - t0 - tau) // period) + 1
         if k_max >= 1:
             sug["frames (N × averaging) ≤"] = k_max
     return InfeasiblePlan(
-        "max_duration_s", f"{n} frames take {v['duration']:.4g} s (flashes {v['period'] * 1e3:.4g} ms apart, "
+        "max_duration_s", f"{n} frames take {duration:.4g} s (flashes {period * 1e3:.4g} ms apart, "
         f"first after {t0:.4g} s), over the {limit:g} s allowed", sug,
     )

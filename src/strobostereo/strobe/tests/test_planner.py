@@ -340,3 +340,24 @@ def test_max_duration_refusal_suggestions_are_feasible(limit):
 def test_stride_is_for_phase_shifting_only():
     with pytest.raises(InputError, match="stride"):
         plan_schedule(rpm=90, images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30, mode="phase-locked", stride="auto")
+
+
+@FAST
+@given(rpms, Ns, fpss, st.floats(0.1, 5.0), st.floats(1e-3, 1.0))
+def test_recommended_pulse_is_what_the_planner_uses(rpm, N, fps, budget, duty):
+    from strobostereo.strobe import recommend_pulse_width
+
+    kw = dict(blur_budget_px=budget, part_radius_mm=1.5875, px_per_mm=100.0, camera_fps=fps, led_max_duty=duty)
+    try:
+        (rec,) = recommend_pulse_width(rpm, **kw)
+    except InfeasiblePlan:
+        assert blur_px(rpm, 1.0, 1.5875, 100.0) > budget
+        return
+    s = plan_schedule(rpm=rpm, images_per_rev=N, encoder=Encoder(lines=2048), trigger_margin_us=0.0, **kw)
+    assert rec["pulse_width_us"] == pytest.approx(s.pulse_width_us, rel=1e-12)
+    assert rec["blur_px"] <= budget * (1 + 1e-9)
+    # the pulse width ratio τ·f_s: constant over RPM while the blur budget sets the pulse
+    if rec["limited_by"] == "blur budget":
+        assert rec["pulse_width_ratio"] == pytest.approx(budget / (2 * math.pi * 1.5875 * 100.0), rel=1e-9)
+    else:
+        assert rec["pulse_width_us"] < rec["max_pulse_us"] * (1 + 1e-9)
