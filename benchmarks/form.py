@@ -136,7 +136,7 @@ def main():
     for kind in ("MZCY", "MCCY", "MICY"):
         t_us, rcy = best(lambda: reference_cylinder(xyz, kind), max(1, args.repeat // 2))
         t_nm, v_nm = best(lambda: nm_cylinder(xyz, kind), 1)
-        rows.append((f"{kind} 16×360", "Nelder-Mead (scipy)", t_us, ours_um(rcy, kind), t_nm, v_nm, None))
+        rows.append((f"{kind} 16×360", "Nelder-Mead (scipy)", t_us, ours_um(rcy, kind), t_nm, v_nm, rcy.certified))
 
     print("objective (minimised, µm): MZ zone width; MC outer radius; MI minus inner radius. "
           "peer − ours > 0: the peer's reference is worse (not optimal).\n")
