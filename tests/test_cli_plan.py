@@ -116,3 +116,9 @@ def test_schedule_load_bad_file(tmp_path):
         Schedule.load(p)
     with pytest.raises(InputError, match="not found"):
         Schedule.load(tmp_path / "missing.json")
+
+
+def test_plan_refusal_names_the_option(capsys):
+    assert main(BASE[:2] + ["360"] + BASE[3:] + ["--max-duration-s", "2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--max-duration-s" in err and "stride auto" in err

@@ -19,7 +19,7 @@ _OPTION = {
     "blur_budget_px": "--blur-px", "part_radius_mm": "--radius-mm", "px_per_mm": "--px-per-mm",
     "averaging": "--averaging", "phase_deg": "--phase-deg", "min_pulse_us": "--min-pulse-us", "skip": "--skip",
     "stride": "--stride", "camera_min_exposure_us": "--min-exposure-us", "camera_max_exposure_us": "--max-exposure-us",
-    "trigger_margin_us": "--trigger-margin-us", "max_duration_s": "--max-duration-s",
+    "trigger_margin_us": "--trigger-margin-us", "max_duration_s": "--max-duration-s", "pulse width": "pulse width",
 }
 
 def schedule_json(sch) -> dict:
@@ -74,8 +74,8 @@ def plan(
             camera_min_exposure_us=min_exposure_us, camera_max_exposure_us=max_exposure_us,
             trigger_margin_us=trigger_margin_us, max_duration_s=max_duration_s,
         )
-    except InfeasiblePlan:
-        raise
+    except InfeasiblePlan as e:
+        raise InfeasiblePlan(_OPTION.get(e.what, e.what), e.reason, e.suggestions) from None
     except InputError as e:
         # name the option the user typed, not the Python parameter
         raise InputError(_OPTION.get(e.what, e.what), e.problem) from None

@@ -110,6 +110,7 @@ class InfeasiblePlan(InputError):
 
     def __init__(self, what: str, problem: str, suggestions: dict | None = None):
         self.suggestions = dict(suggestions or {})
+        self.reason = problem
         if self.suggestions:
             tips = "; ".join(f"{k} {_fmt(v)}" for k, v in self.suggestions.items())
             problem = f"{problem} — nearest feasible: {tips}"

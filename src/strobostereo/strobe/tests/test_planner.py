@@ -361,3 +361,22 @@ def test_recommended_pulse_is_what_the_planner_uses(rpm, N, fps, budget, duty):
         assert rec["pulse_width_ratio"] == pytest.approx(budget / (2 * math.pi * 1.5875 * 100.0), rel=1e-9)
     else:
         assert rec["pulse_width_us"] < rec["max_pulse_us"] * (1 + 1e-9)
+
+
+@FAST
+@given(st.floats(100, 60000), st.floats(0.5, 50), st.floats(10, 2000), st.floats(0.5, 100), st.floats(0.1, 2))
+def test_blur_refusal_suggestions_are_feasible_and_nearest(rpm, radius, scale, light_us, budget):
+    kw = dict(images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30)
+    p = dict(rpm=rpm, part_radius_mm=radius, px_per_mm=scale, min_pulse_us=light_us, blur_budget_px=budget)
+    try:
+        plan_schedule(**kw, **p)
+        return
+    except InfeasiblePlan as e:
+        sug = e.suggestions
+    for key, name, ok, bad in [("rpm ≤", "rpm", 0.999, 1.01), ("px per mm ≤", "px_per_mm", 0.999, 1.01),
+                               ("min pulse (µs) ≤", "min_pulse_us", 0.999, 1.01),
+                               ("blur budget (px) ≥", "blur_budget_px", 1.001, 0.99)]:
+        s = plan_schedule(**kw, **(p | {name: sug[key] * ok}))  # just inside: feasible
+        assert s.blur_px <= s.blur_budget_px * (1 + 1e-9) and s.pulse_width_us >= s.min_pulse_us * (1 - 1e-9)
+        with pytest.raises(InfeasiblePlan):  # just outside: still refused, so the suggestion is the nearest
+            plan_schedule(**kw, **(p | {name: sug[key] * bad}))
