@@ -140,6 +140,8 @@ class TriggerPairer:
         self.mark_done()
         for idx in sorted(set(self.fires) - self._emitted):
             missing = [c for c in self.cameras if idx not in self._matched[c]]
+            if not missing:
+                continue  # complete, just not popped yet
             ev = self.fires[idx]
             self.events.append({"kind": "dropped_trigger", "trigger_index": idx, "table_index": ev.table_index,
                                 "cameras": missing,

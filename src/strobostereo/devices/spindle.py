@@ -80,14 +80,16 @@ class VirtualSpindle:
         """(revolution, count) the encoder reports at t: the quadrature count reset by Z."""
         revs = self.revs_at(t_s)
         r = math.floor(revs)
-        if revs < self.index_revs(r):  # Z of this revolution not yet seen
+        if revs >= self.index_revs(r + 1):  # Z of the next revolution came early (ε < 0)
+            r += 1
+        elif revs < self.index_revs(r):  # Z of this revolution not yet seen (ε > 0)
             r -= 1
         c = math.floor((revs - self.index_revs(r)) * self.counts_per_rev)
         return r, min(max(c, 0), self.counts_per_rev - 1)
 
     def time_at_position(self, revolution: int, count: int, after_s: float = 0.0) -> float:
         """First time ≥ after_s at which the encoder reaches (revolution, count)."""
-        target = self.index_revs(revolution) + (count + 1e-6) / self.counts_per_rev
+        target = self.index_revs(revolution) + (count + 1e-3) / self.counts_per_rev
         return self.time_at_revs(target, after_s)
 
     def time_at_revs(self, revs: float, after_s: float = 0.0) -> float:
@@ -95,7 +97,7 @@ class VirtualSpindle:
             return after_s
         fmin = self.f0 * (1 - self.ripple)
         hi = after_s + (revs - self.revs_at(after_s)) / fmin + 1e-9
-        return brentq(lambda t: self.revs_at(t) - revs, after_s, hi, xtol=1e-10)
+        return brentq(lambda t: self.revs_at(t) - revs, after_s, hi, xtol=1e-13, rtol=1e-15)
 
     def time_at_angle(self, angle_deg: float, after_s: float = 0.0) -> float:
         return self.time_at_revs(angle_deg / 360.0, after_s)
