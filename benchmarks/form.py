@@ -96,7 +96,7 @@ def limacon_lp(xy):
 
 
 def nm_cylinder(xyz, kind):
-    o, Q, p = _frame(xyz, "bench")
+    o, Q, p, _ = _frame(xyz, "bench")
     a0, _, _ = _fit_ls_frame(p)
     fun = _cyl_dist_jac(p)
 

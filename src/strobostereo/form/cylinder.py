@@ -78,8 +78,14 @@ def check_points_3d(xyz, what: str = "points", min_points: int = 5) -> np.ndarra
     return a
 
 
-def _frame(xyz, what):
-    """Centroid and rotation whose third row is the initial axis (the distinct principal axis)."""
+def _frame(xyz, what, axis_index=None):
+    """Centroid and rotation whose third row is the initial axis (a principal axis).
+
+    A cylinder has two equal transverse second moments (R²/2), so the axis is the principal
+    direction whose eigenvalue is the odd one out (``axis_index`` overrides the choice).
+    Returns ``(o, Q, p, ambiguous)`` where ``p = (xyz − o) Qᵀ``; ``ambiguous`` is true when
+    the three moments are too alike to pick the axis (length ≈ 2.45 × radius).
+    """
     o = xyz.mean(axis=0)
     q = xyz - o
     w, V = np.linalg.eigh(q.T @ q / len(q))
@@ -87,8 +93,9 @@ def _frame(xyz, what):
         raise InputError(what, "the points are coincident")
     if w[1] <= 1e-10 * w[-1]:
         raise InputError(what, "the points are collinear and define no cylinder")
-    # a cylinder has two equal transverse eigenvalues (R²/2); the axis is the odd one out
-    i = 0 if abs(w[1] - w[2]) < abs(w[0] - w[1]) else 2
+    g_lo, g_hi = w[1] - w[0], w[2] - w[1]
+    i = (0 if g_hi < g_lo else 2) if axis_index is None else axis_index
+    ambiguous = min(g_lo, g_hi) > 0.1 * max(g_lo, g_hi)
     ax = V[:, i]
     ax = ax * np.sign(ax[np.argmax(np.abs(ax))])
     e1 = np.cross(ax, np.eye(3)[np.argmin(np.abs(ax))])
@@ -98,7 +105,26 @@ def _frame(xyz, what):
     p = q @ Q.T
     if np.ptp(p[:, 2]) <= 1e-9 * np.sqrt(w[-1]):
         raise InputError(what, "the points lie in one plane; a cylinder needs at least two sections along its axis")
-    return o, Q, p
+    return o, Q, p, ambiguous
+
+
+def _ls_start(xyz, what):
+    """Frame and LS axis; when the principal moments do not single out the axis, every principal
+    direction is tried as the start and the fit with the least residual is kept."""
+    o, Q, p, ambiguous = _frame(xyz, what)
+    a, r, fun = _fit_ls_frame(p)
+    if ambiguous:
+        best = float(np.sum((fun(a)[0] - r) ** 2))
+        for i in (0, 1, 2):
+            try:
+                o2, Q2, p2, _ = _frame(xyz, what, axis_index=i)
+            except InputError:
+                continue
+            a2, r2, fun2 = _fit_ls_frame(p2)
+            ss = float(np.sum((fun2(a2)[0] - r2) ** 2))
+            if ss < best * (1 - 1e-9):
+                best, (o, Q, p, a, r, fun) = ss, (o2, Q2, p2, a2, r2, fun2)
+    return o, Q, p, a, r, fun
 
 
 def _dist_jac(p):
@@ -162,8 +188,7 @@ def fit_lscy(xyz, what: str = "points") -> tuple[np.ndarray, np.ndarray, float]:
     the exact orthogonal distances. Returns ``(axis_point_mm, axis_direction, radius_mm)``.
     """
     xyz = check_points_3d(xyz, what, 5)
-    o, Q, p = _frame(xyz, what)
-    a, r, _ = _fit_ls_frame(p)
+    o, Q, p, a, r, _ = _ls_start(xyz, what)
     P, D = _to_world(o, Q, a)
     return P, D, r
 
@@ -177,8 +202,7 @@ def reference_cylinder(xyz, reference: str = "MZCY", what: str = "points") -> Re
     if reference not in REFERENCES:
         raise InputError("reference", f"must be one of {', '.join(REFERENCES)}, got {reference!r}")
     xyz = check_points_3d(xyz, what, _MIN_POINTS[reference])
-    o, Q, p = _frame(xyz, what)
-    a, r_ls, fun = _fit_ls_frame(p)
+    o, Q, p, a, r_ls, fun = _ls_start(xyz, what)
     outer = inner = np.zeros(0, int)
     certified = None
     if reference == "LSCY":

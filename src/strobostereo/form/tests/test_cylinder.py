@@ -43,11 +43,15 @@ def test_tilted_lobed_cylinder_exact(direction):
     assert ls.CYLq_um == pytest.approx(2.5 / np.sqrt(2), abs=1e-9)
 
 
-def test_short_cylinder_axis_found():
-    # length < diameter: the axis is the *distinct* principal direction, not the largest one
-    xyz, P0, d, _ = make_cylinder(n_sec=4, half=2.0, d=(0.1, -0.05, 1.0))
+@pytest.mark.parametrize("half,n_sec", [(2.0, 4), (14.7, 5), (14.7, 2)])
+def test_short_and_ambiguous_cylinders_axis_found(half, n_sec):
+    # length < diameter: the axis is the *distinct* principal direction, not the largest one;
+    # length ≈ 2.45 R (half 14.7 for R 12): all three moments alike, every start is tried
+    rng = np.random.default_rng(2)
+    xyz, P0, d, _ = make_cylinder(n_sec=n_sec, half=half, d=(0.1, -0.05, 1.0), A=0.002, k=2)
+    xyz = xyz + 1e-4 * rng.standard_normal(xyz.shape)
     P, D, r = fit_lscy(xyz)
-    assert abs(abs(D @ d) - 1) < 1e-13 and r == pytest.approx(12.0, abs=1e-10)
+    assert abs(abs(D @ d) - 1) < 1e-9 and r == pytest.approx(12.0, abs=1e-4)
 
 
 def test_taper_gives_diameter_variation_and_cylt():
@@ -121,7 +125,7 @@ def test_minimax_cylinders_are_local_optima_on_a_noisy_part():
     rng = np.random.default_rng(4)
     xyz, *_ = make_cylinder(n_sec=6, n_pt=60, A=0.002, k=2, d=(0.2, 0.1, 1.0))
     xyz = xyz + 0.0005 * rng.standard_normal(xyz.shape)
-    o, Q, p = _frame(xyz, "t")
+    o, Q, p, _ = _frame(xyz, "t")
     fun = _dist_jac(p)
     for ref in ("MZCY", "MCCY", "MICY"):
         rc = reference_cylinder(xyz, ref)
