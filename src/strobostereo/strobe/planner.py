@@ -156,7 +156,9 @@ class Schedule(BaseModel):
     mode: Mode
     flash_hz: float  # F (eq A); within an angle block for phase-locked
     delay_s: float  # T = 1/F − i/f_s (eq B): 0 for phase-locked
-    revolutions: int  # spindle revolutions the schedule occupies: revolution of the last flash + 1
+    # spindle revolutions the schedule takes: N·averaging flash periods. Repeating it with every
+    # revolution shifted by this many keeps the flash spacing (the pattern's period).
+    revolutions: int
     frames: list[Flash]
     pulse_width_us: float
     blur_px: float
@@ -180,7 +182,8 @@ class Schedule(BaseModel):
     stride: int  # s: each flash advances i + s/N revolutions (s = 1: the seed's slow apparent rotation)
     flash_period_s: float  # 1/F
     apparent_hz: float  # f_s − iF (phase-shifting); 0 for phase-locked (frozen)
-    cycle_revolutions: int  # spindle revolutions per apparent revolution (iN+1) / per block step
+    cycle_revolutions: int  # phase-shifting: revolutions until the N angles repeat (M = iN + s); phase-locked: i
+    last_revolution: int  # revolution of the last flash (counted from the first index pulse, 0-based)
     index_delay_s: float  # first flash after the index pulse Z: φ0 / (360 f_s)
     start_revolution: int  # revolution of the first flash (1 when the camera lead crosses Z)
     duration_s: float  # from the first index pulse to the end of the last pulse
@@ -573,7 +576,8 @@ def plan_schedule(
             camera_trigger_count=cc, camera_trigger_revolution=rc,
         ))
 
-    revolutions = frames[-1].revolution + 1
+    # the pattern's period: N·avg flash periods (phase-locked: + 1/N per angle block, N blocks)
+    revolutions = avg * M if mode == "phase-shifting" else N * avg * i + (1 if N > 1 else 0)
     duration = frames[-1].time_s + tau
     if mode == "phase-shifting":
         delay = s_step / (N * fs)
@@ -598,8 +602,9 @@ def plan_schedule(
         notes.append(
             f"{limiter}-limited: at {rpm:g} RPM ({fs:.4g} rev/s) {what} allows one frame per ≥ {t_min * 1e3:.4g} ms "
             f"= {revs_per_frame:.4g} revolutions, so flashes are {step} revolutions apart "
-            f"(F = {F:.6g} Hz); {n_frames} frames span {revolutions} revolutions ({duration:.4g} s)"
-            + (f"; the {N} angles repeat every {cycle} spindle revolutions ({cycle / fs:.4g} s)" if mode == "phase-shifting" else "")
+            f"(F = {F:.6g} Hz); the last of {n_frames} frames is in revolution {frames[-1].revolution} ({duration:.4g} s after Z), "
+            f"and the schedule takes {revolutions} revolutions ({revolutions / fs:.4g} s)"
+            + (f"; the {N} angles repeat every {cycle} spindle revolutions" if mode == "phase-shifting" and avg > 1 else "")
         )
     if mode == "phase-shifting" and stride != "auto" and N > 1:
         M_auto = max(1, math.ceil(need * N - _EPS))
@@ -634,7 +639,7 @@ def plan_schedule(
         )
 
     return Schedule(
-        mode=mode, flash_hz=F, delay_s=delay, revolutions=revolutions, frames=frames,
+        mode=mode, flash_hz=F, delay_s=delay, revolutions=revolutions, frames=frames, last_revolution=frames[-1].revolution,
         pulse_width_us=tau * 1e6, blur_px=b, counts_per_rev=C,
         rpm=rpm, images_per_rev=N, averaging=avg, phase_deg=phase, camera_fps=fps, encoder=encoder,
         led_max_duty=duty_max, blur_budget_px=budget, part_radius_mm=radius, px_per_mm=scale,

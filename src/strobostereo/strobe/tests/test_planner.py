@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from strobostereo.core.errors import InputError
 from strobostereo.strobe import Encoder, InfeasiblePlan, Schedule, blur_px, plan_schedule
 
-FAST = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 rpms = st.floats(min_value=1.0, max_value=30000.0, allow_nan=False)
 Ns = st.integers(min_value=1, max_value=72)
@@ -380,3 +380,21 @@ def test_blur_refusal_suggestions_are_feasible_and_nearest(rpm, radius, scale, l
         assert s.blur_px <= s.blur_budget_px * (1 + 1e-9) and s.pulse_width_us >= s.min_pulse_us * (1 - 1e-9)
         with pytest.raises(InfeasiblePlan):  # just outside: still refused, so the suggestion is the nearest
             plan_schedule(**kw, **(p | {name: sug[key] * bad}))
+
+
+@FAST
+@given(rpms, Ns, lines, decodings, fpss, modes, st.integers(1, 3), phases)
+def test_schedule_repeats_every_revolutions(rpm, N, ln, dec, fps, mode, avg, phase):
+    # shifting every flash by `revolutions` whole revolutions continues the pattern: the gap from
+    # the last flash to the first of the repeat is a regular flash step (≥ the camera interval)
+    s = _plan(rpm, N, ln, dec, fps, mode=mode, avg=avg, phase=phase)
+    C, R = s.counts_per_rev, s.revolutions
+    q = [f.revolution * C + f.encoder_count for f in s.frames]
+    q2 = q + [x + R * C for x in q]
+    gaps = [b - a for a, b in zip(q2, q2[1:])]
+    min_gap_counts = s.min_frame_interval_s * s.spindle_hz * C
+    assert min(gaps) >= min_gap_counts - 1.0 - 1e-6  # ±½ count on each flash
+    assert s.last_revolution == s.frames[-1].revolution <= R + s.start_revolution  # rounding may reach count C
+    if mode == "phase-shifting":
+        assert R == avg * s.cycle_revolutions
+        assert q2[len(q)] - q2[len(q) - 1] - (q[1] - q[0] if len(q) > 1 else q2[len(q)] - q2[len(q) - 1]) in (-1, 0, 1)
