@@ -151,14 +151,26 @@ def row_direction(corners_px: np.ndarray, board: Board) -> np.ndarray:
 
 
 def canonical_order(corners_px: np.ndarray, board: Board) -> np.ndarray:
-    """Reverse a full-grid point list when its first row points left in the image.
+    """Put a full-grid point list in a repeatable order: right-handed, first row pointing right.
+
+    Right-handed: seen from the front, row direction × column direction points into the board
+    (positive z-cross in image coordinates, y down), as for the board's own x, y axes.
 
     This makes the labelling repeatable; :func:`~strobostereo.calibration.stereo.build_views`
     also matches the right camera's order to the left one's within each view.
     """
-    if is_point_symmetric(board) and row_direction(corners_px, board)[0] < 0:
-        return np.ascontiguousarray(corners_px[::-1])
-    return corners_px
+    if not is_point_symmetric(board):
+        return corners_px
+    g = np.asarray(corners_px).reshape(board.rows, board.cols, 2)
+    u, v = g[0, -1] - g[0, 0], g[-1, 0] - g[0, 0]
+    if u[0] * v[1] - u[1] * v[0] < 0:
+        # Mirrored labelling (rows run against the board's handedness; findCirclesGrid with
+        # CALIB_CB_CLUSTERING does this): no board pose can produce it, so reverse each row.
+        g = g[:, ::-1]
+    p = np.ascontiguousarray(g.reshape(-1, 2))
+    if row_direction(p, board)[0] < 0:
+        return np.ascontiguousarray(p[::-1])
+    return p
 
 
 def _to_gray8(img: np.ndarray) -> np.ndarray:
@@ -221,8 +233,10 @@ def _detect_circles(img, board):
     params.maxArea = float(img.size) / 4  # large circles in close-up metrology views
     params.minArea = 10.0
     blob = cv2.SimpleBlobDetector_create(params)
-    for candidate in (img, 255 - img):  # dark circles on white, or the inverse
-        ok, c = cv2.findCirclesGrid(candidate, board.pattern_size, flags=flag, blobDetector=blob)
+    # Dark circles on white, or the inverse; then CALIB_CB_CLUSTERING, which copes with strong
+    # perspective that defeats the default grid finder (seen on 35° board tilts).
+    for candidate, extra in ((img, 0), (255 - img, 0), (img, cv2.CALIB_CB_CLUSTERING), (255 - img, cv2.CALIB_CB_CLUSTERING)):
+        ok, c = cv2.findCirclesGrid(candidate, board.pattern_size, flags=flag | extra, blobDetector=blob)
         if ok and c is not None and len(c) == board.n_points:
             return Detection(np.arange(board.n_points), canonical_order(c.reshape(-1, 2).astype(np.float64), board),
                              board.kind)

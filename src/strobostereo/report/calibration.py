@@ -72,6 +72,13 @@ def fig_view_errors(result):
         ax.bar(x[nu:] - w / 2, vals[nu:, 0], w, color="none", edgecolor=_C_BAD, hatch="//", label="rejected (outlier)")
         ax.bar(x[nu:] + w / 2, vals[nu:, 1], w, color="none", edgecolor=_C_BAD, hatch="//")
     ax.axhline(calib.rms_px, color="k", ls="--", lw=1, label=f"overall RMS {calib.rms_px:.3f} px")
+    if result.views:
+        from strobostereo.calibration.stereo import view_rms
+
+        k = calib.meta.get("outlier_k", 3.0)
+        thr = k * float(np.median([view_rms(v) for v in result.views]))
+        if thr < 1.2 * vals.max():
+            ax.axhline(thr, color=_C_BAD, ls=":", lw=1, label=f"rejection threshold {k:g} × median")
     ax.set_xticks(x, names, rotation=60 if len(names) > 12 else 0, fontsize=8)
     ax.set_ylabel("reprojection RMS (px)")
     ax.set_xlabel("view")
@@ -80,7 +87,7 @@ def fig_view_errors(result):
     if missing:
         title += f" (not usable: {', '.join(missing)})"
     ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=8, loc="upper left")
     return fig
 
 
@@ -94,7 +101,7 @@ def fig_coverage(result):
         im = ax.imshow(H.T, extent=[0, w, h, 0], cmap="viridis", interpolation="nearest", aspect="equal")
         ax.plot(pts[:, 0], pts[:, 1], ".", ms=1.5, color="w", alpha=0.6)
         empty = 100.0 * np.mean(H == 0)
-        ax.set_title(f"{side} camera: corners per cell ({empty:.0f} % of cells empty)", fontsize=10)
+        ax.set_title(f"{side}: corners per cell, {empty:.0f} % of cells empty", fontsize=10)
         ax.set_xlim(0, w)
         ax.set_ylim(h, 0)
         ax.set_xlabel("x (px)")
@@ -166,6 +173,9 @@ def fig_poses(result):
             e = centre + axes_w[:, k]
             ax.plot([centre[0], e[0]], [centre[2], e[2]], [-centre[1], -e[1]], color=col, lw=2 if k == 2 else 1)
         ax.text(centre[0], centre[2], -centre[1], name, color=col)
+    pts = np.vstack([allp, [np.zeros(3), c_right]])
+    span = np.ptp(pts, axis=0) + 1e-9
+    ax.set_box_aspect((span[0], span[2], span[1]))  # true proportions
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("z (mm)")
     ax.set_zlabel("−y (mm)")
