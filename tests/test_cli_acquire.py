@@ -54,9 +54,29 @@ def test_full_18_frame_phase_shifting_acquisition(tmp_path, rig_toml, capsys):
 
 def test_builtin_sim_rig_needs_no_file(tmp_path, capsys):
     run = tmp_path / "r"
-    rc = main(["acquire", "--rig", "sim", "-o", str(run), "--frames", "4", "--images-per-rev", "4"])
+    rc = main(["acquire", "--rig", "sim", "-o", str(run), "--frames", "4", "--images-per-rev", "4",
+               "--renderer", "speckle"])
     assert rc == 0
     assert len(read_manifest(run).frames) == 4
+
+
+@pytest.mark.slow
+def test_sim_rig_renders_through_the_twin(tmp_path, capsys):
+    pytest.importorskip("strobostereo.twin")
+    from strobostereo.devices.sim_camera import twin_available
+
+    if not twin_available():
+        pytest.skip("strobostereo.twin has no render_frame yet")
+    run = tmp_path / "r"
+    rc = main(["acquire", "--rig", "sim", "-o", str(run), "--frames", "2", "--images-per-rev", "2",
+               "--renderer", "twin", "--scene", "plate", "--json"])
+    assert rc == 0, capsys.readouterr().err
+    m = read_manifest(run)
+    assert len(m.frames) == 2 and m.complete
+    from strobostereo.io.images import read_image
+
+    img = read_image(run / m.frames[0].left)
+    assert img.dtype.kind == "u" and img.shape == (120, 160) and img.std() > 0
 
 
 def _one_line_error(capsys, argv, *needles):

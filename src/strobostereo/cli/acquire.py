@@ -67,6 +67,7 @@ def acquire_cmd(
     rig: Optional[str] = typer.Option(None, "--rig", help="rig.toml, or 'sim' for the built-in simulated rig."),
     out: Path = typer.Option(..., "-o", "--out", help="Run folder to write (manifest.json, left/, right/)."),
     scene: Optional[str] = typer.Option(None, "--scene", help="Twin scene the simulated cameras render."),
+    renderer: Optional[str] = typer.Option(None, "--renderer", help="Simulated cameras: auto | twin | speckle (stand-in)."),
     frames: Optional[str] = typer.Option(None, "--frames", help="Frames to take (a positive integer; default: the plan)."),
     rpm: Optional[str] = typer.Option(None, "--rpm", help="Override spindle.rpm (rev/min, > 0)."),
     images_per_rev: Optional[str] = typer.Option(None, "--images-per-rev", help="Override plan.images_per_rev (N)."),
@@ -103,6 +104,8 @@ def acquire_cmd(
             upd["plan"]["images_per_rev"] = n_img
         if scene is not None:
             upd["cameras"]["scene"] = scene
+        if renderer is not None:
+            upd["cameras"]["renderer"] = renderer
         if port is not None:
             upd["controller"]["port"] = port
         if time_scale is not None:

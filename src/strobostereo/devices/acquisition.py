@@ -30,6 +30,7 @@ class PlannedFlash:
     revolution: int
     encoder_count: int
     angle_deg: float
+    lead_counts: int = 0  # cameras triggered this many counts before the LED
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,7 @@ def plan_from_schedule(schedule: Any) -> AcquisitionPlan:
     try:
         cpr = int(d["counts_per_rev"])
         flashes = tuple(PlannedFlash(int(f["index"]), int(f["revolution"]), int(f["encoder_count"]),
-                                     float(f["angle_deg"])) for f in d["frames"])
+                                     float(f["angle_deg"]), _lead(f, cpr)) for f in d["frames"])
         pulse = float(d["pulse_width_us"])
         expo = float(d.get("exposure_us") or max(pulse * 2, 10.0))
     except (KeyError, TypeError, ValueError) as e:
@@ -54,6 +55,13 @@ def plan_from_schedule(schedule: Any) -> AcquisitionPlan:
     if not flashes:
         raise InputError("plan", "schedule has no frames")
     return AcquisitionPlan(flashes, cpr, pulse, expo)
+
+
+def _lead(f: dict, cpr: int) -> int:
+    if "camera_trigger_count" not in f:
+        return 0
+    cam = int(f.get("camera_trigger_revolution", f["revolution"])) * cpr + int(f["camera_trigger_count"])
+    return max(0, int(f["revolution"]) * cpr + int(f["encoder_count"]) - cam)
 
 
 @dataclass
@@ -134,7 +142,7 @@ def acquire(writer: RunWriter, controller: StrobeController, cameras: Mapping[st
 def _one_pass(writer, controller, cameras, names, plan, remaining: Sequence[PlannedFlash], tol_s, settle_s,
               watchdog_s, on_frame, extra, by_index) -> list[dict]:
     rev0 = remaining[0].revolution
-    table = [FlashCommand(f.revolution - rev0, f.encoder_count, f.plan_index) for f in remaining]
+    table = [FlashCommand(f.revolution - rev0, f.encoder_count, f.plan_index, f.lead_counts) for f in remaining]
     base = writer.next_trigger_index()
     session = writer.begin_session(base, len(table), first_revolution=rev0,
                                    plan_indices=[f.plan_index for f in remaining])

@@ -31,6 +31,7 @@ FIRMWARE_ID = "strobostereo-fw"
 MAX_TABLE = 4096
 FIRE_LATENCY_S = 1.0e-6  # compare-match to output edge, as on the Teensy (hardware, < 1 µs)
 
+#: A trigger output: called with (camera trigger time s, angle of the LED flash deg, pulse µs).
 Output = Callable[[float, float, float], None]
 
 
@@ -135,16 +136,20 @@ class FirmwareEmulator:
         self.table = []
         return "OK CLR"
 
-    def _cmd_ADD(self, rev, count):
+    def _cmd_ADD(self, rev, count, lead="0"):
         self._idle()
-        r, c = int(rev), int(count)
+        r, c, lead = int(rev), int(count), int(lead)
         if r < 0 or not 0 <= c < self.cpr:
             raise ValueError(f"need rev >= 0 and 0 <= count < {self.cpr}")
-        if self.table and (r, c) <= self.table[-1]:
+        if not 0 <= lead < self.cpr:
+            raise ValueError(f"need 0 <= lead < {self.cpr} counts")
+        if self.table and (r, c) <= self.table[-1][:2]:
             raise ValueError("entries must increase in (rev, count)")
+        if self.table and r * self.cpr + c - lead <= self.table[-1][0] * self.cpr + self.table[-1][1]:
+            raise ValueError("camera trigger (count - lead) must come after the previous flash")
         if len(self.table) >= MAX_TABLE:
             return "ERR E05 table full"
-        self.table.append((r, c))
+        self.table.append((r, c, lead))
         return f"OK ADD {len(self.table) - 1}"
 
     def _cmd_ARM(self, base="0"):
@@ -194,17 +199,20 @@ class FirmwareEmulator:
         r0 = sp_.position_at(self._vt)[0] + 1  # the next index pulse Z starts revolution 0
         t = self._vt
         pending_glitches: list[tuple[float, int]] = []
-        for k, (rev, count) in enumerate(self.table):
-            t = sp_.time_at_position(r0 + rev, count, after_s=t)
-            for tg, _ in [g for g in pending_glitches if g[0] <= t]:
+        for k, (rev, count, lead) in enumerate(self.table):
+            # camera compare at (count − lead), LED compare at count (two decoders on one encoder)
+            a = (r0 + rev) * self.cpr + count - lead
+            t_cam = sp_.time_at_position(a // self.cpr, a % self.cpr, after_s=t)
+            t = sp_.time_at_position(r0 + rev, count, after_s=t_cam)
+            for tg, _ in [g for g in pending_glitches if g[0] <= t_cam]:
                 self._edge(tg)
-            pending_glitches = [g for g in pending_glitches if g[0] > t]
+            pending_glitches = [g for g in pending_glitches if g[0] > t_cam]
             if not self._wait_until(t):
                 return
             t_edge = t + FIRE_LATENCY_S
             r_l, c_l = sp_.position_at(t_edge)
             idx = self.trigger_counter
-            self._edge(t_edge)
+            self._edge(t_cam + FIRE_LATENCY_S, flash_s=t_edge)
             self.trigger_counter += 1
             self.fired += 1
             self._send(f"EVT FIRE {idx} {k} {r_l - r0} {c_l} {round(t_edge * 1e6)}")
@@ -215,8 +223,9 @@ class FirmwareEmulator:
         self.state = "IDLE"
         self._send(f"EVT DONE {self.fired}")
 
-    def _edge(self, t_s: float) -> None:
-        angle = self.spindle.angle_deg_at(t_s)
+    def _edge(self, t_s: float, flash_s: float | None = None) -> None:
+        """Camera trigger edge at t_s; the image is formed by the LED flash at flash_s."""
+        angle = self.spindle.angle_deg_at(t_s if flash_s is None else flash_s)
         for out in self.outputs:
             out(t_s, angle, self.pulse_us)
 

@@ -49,12 +49,14 @@ class CameraFrame:
 
 @dataclass(frozen=True)
 class FlashCommand:
-    """One entry of the controller's flash table: fire at ``encoder_count`` in ``revolution``
-    (revolutions counted from the first index pulse after arming, 0-based)."""
+    """One entry of the controller's flash table: flash the LED at ``encoder_count`` in
+    ``revolution`` (revolutions counted from the first index pulse after arming, 0-based); trigger
+    both cameras ``lead_counts`` counts earlier so their exposure is open when the LED fires."""
 
     revolution: int
     encoder_count: int
     plan_index: int = 0
+    lead_counts: int = 0
 
 
 @dataclass(frozen=True)

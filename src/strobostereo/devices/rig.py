@@ -90,7 +90,7 @@ class CamerasCfg(_Section):
     readout_us: float | None = Field(None, ge=0)
     # sim
     renderer: Literal["auto", "twin", "speckle"] = "auto"
-    scene: str = "default"
+    scene: str = "end-mill"
     width_px: int = Field(160, gt=0)
     height_px: int = Field(120, gt=0)
     # genicam
@@ -203,7 +203,7 @@ def open_rig(cfg: RigConfig, *, seed: int = 0, sim_faults: dict | None = None) -
         use_twin = c.renderer == "twin" or (c.renderer == "auto" and twin_available())
         if use_twin:
             try:
-                renderer = TwinRenderer(scene=c.scene, rpm=s.rpm, seed=seed)
+                renderer = TwinRenderer(scene=c.scene, rpm=s.rpm, seed=seed, width_px=c.width_px)
             except (ImportError, AttributeError) as e:
                 emu.close()
                 raise InputError("cameras.renderer", f"'twin' needs strobostereo.twin ({e})") from None

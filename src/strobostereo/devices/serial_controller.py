@@ -120,7 +120,7 @@ class SerialStrobeController(Device):
         self._cmd(f"PULSE {pulse_width_us:.3f}")
         self._cmd("CLR")
         for f in flashes:
-            self._cmd(f"ADD {int(f.revolution)} {int(f.encoder_count)}")
+            self._cmd(f"ADD {int(f.revolution)} {int(f.encoder_count)} {int(f.lead_counts)}")
         while not self._events.empty():  # stale events from an earlier run
             self._events.get_nowait()
         self._cmd(f"ARM {int(base_trigger)}")

@@ -59,12 +59,14 @@ class SpeckleRenderer:
 class TwinRenderer:
     """Renders each flash once through ``strobostereo.twin.render_frame`` and serves both views."""
 
-    def __init__(self, scene: str = "default", rig: str = "default", rpm: float = 90.0,
-                 lighting: str | None = None, seed: int = 0):
+    def __init__(self, scene: str = "end-mill", rig: str = "default", rpm: float = 90.0,
+                 lighting: str | None = None, seed: int = 0, width_px: int | None = None):
         from strobostereo import twin  # raises ImportError/AttributeError when absent
 
         self._twin = twin
         self.rig = twin.load_rig(rig)
+        if width_px is not None and width_px != self.rig.image_size[0]:
+            self.rig = self.rig.scaled(width_px / self.rig.image_size[0])  # small images: fast sims
         self.scene = twin.make_scene(scene)
         self.rpm, self.lighting, self.seed = rpm, lighting, seed
         self._cache: OrderedDict = OrderedDict()
@@ -75,7 +77,8 @@ class TwinRenderer:
         with self._lock:
             pair = self._cache.get(key)
             if pair is None:
-                kw = dict(angle_deg=angle_deg, rpm=self.rpm, pulse_us=pulse_us, seed=self.seed + counter)
+                kw = dict(angle_deg=angle_deg, rpm=self.rpm, pulse_us=pulse_us, seed=self.seed,
+                          trigger_index=counter)
                 if self.lighting is not None:
                     kw["lighting"] = self.lighting
                 pair = self._twin.render_frame(self.rig, self.scene, **kw).pair
