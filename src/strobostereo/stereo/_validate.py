@@ -61,14 +61,15 @@ def to_uint8_pair(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.n
 def noise_sigma(img: np.ndarray) -> float:
     """Immerkær's fast noise estimate (CVIU 64(2), 1996), in the image's grey units.
 
-    Floored at the quantisation noise 1/√12 of one grey level of the stored image's scale.
+    Integer images are floored at the quantisation noise 1/√12 of one grey level. On strong
+    fine texture (speckle) the estimate includes some texture, so it errs high (conservative).
     """
     f = np.asarray(img, np.float32)
     k = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
     r = cv2.filter2D(np.nan_to_num(f), cv2.CV_32F, k, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
     h, w = r.shape
     s = float(np.sqrt(np.pi / 2.0) * np.abs(r).sum(dtype=np.float64) / (6.0 * h * w))
-    return max(s, 1.0 / np.sqrt(12.0))
+    return max(s, 1.0 / np.sqrt(12.0)) if np.asarray(img).dtype.kind in "ui" else s
 
 
 def predicted_sigma_px(img: np.ndarray, window: int, noise: float | None = None) -> np.ndarray:

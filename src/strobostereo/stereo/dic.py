@@ -353,7 +353,8 @@ class DICResult:
 
 def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset: int = 31, step: int = 4,
               min_zncc: float = 0.8, max_sigma_px: float = 0.1, max_iter: int = 30, tol: float = 1e-4,
-              seed: np.ndarray | None = None, seed_block: int = 5, dense: bool = True) -> DICResult:
+              seed: np.ndarray | None = None, seed_block: int = 5, dense: bool = True,
+              v0_px: float = 0.0) -> DICResult:
     """Subset stereo-DIC of a rectified pair on a grid with spacing ``step`` px.
 
     Parameters
@@ -367,6 +368,9 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
     max_sigma_px : points whose estimated σ_d exceeds this are invalid (textureless, blurred).
     seed : optional (H, W) seed disparity; default SGBM (fast mode) of the same pair.
     dense : also return (H, W) fields interpolated between valid grid neighbours.
+    v0_px : expected row offset of the right view (right y = left y + v0), e.g. a rectification
+        residual; the SGBM seed is computed on the right image shifted by round(v0) rows and
+        IC-GN starts from v = v0.
     """
     if subset < 5 or subset % 2 == 0:
         raise InputError("subset", f"must be an odd size ≥ 5 px, got {subset}")
@@ -379,7 +383,15 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
     if seed is None:
         from strobostereo.stereo.sgbm import match_sgbm
 
-        seed, _ = match_sgbm(fl, fr, min_disparity, max_disparity, block_size=seed_block)
+        k = int(round(v0_px))
+        fr_s = fr
+        if k:  # align rows for the 1-D SGBM search: fr_s(y) = fr(y + k)
+            fr_s = np.full_like(fr, np.nan)
+            if k > 0:
+                fr_s[:-k] = fr[k:]
+            else:
+                fr_s[-k:] = fr[:k]
+        seed, _ = match_sgbm(fl, fr_s, min_disparity, max_disparity, block_size=seed_block)
     seed = np.asarray(seed, np.float64)
     coef_l = bspline_coefficients(fl)
     gx, gy = bspline_gradients(coef_l)
@@ -402,7 +414,14 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
     s0 = seed[GY, GX]
     p_init = np.zeros((ny * nx, _NP))
     p_init[:, 0] = -s0.ravel()
-    has_seed = np.isfinite(s0).ravel()
+    p_init[:, 3] = v0_px
+    # textureless points (noise-limited σ_d of the subset above max_sigma_px; Pan et al. 2008
+    # SSSIG criterion) are never computed: their disparity would be invented
+    from strobostereo.stereo._validate import predicted_sigma_px
+
+    sig_pred = predicted_sigma_px(np.where(np.isfinite(fl), fl, 0.0), subset)[GY, GX]
+    textured = (sig_pred <= max_sigma_px).ravel() & np.isfinite(fl[GY, GX]).ravel()
+    has_seed = np.isfinite(s0).ravel() & textured
     idx = np.flatnonzero(has_seed)
     P = np.full((ny * nx, _NP), np.nan)
     Rres = np.zeros((ny * nx, 4))
@@ -413,7 +432,8 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
                              GY.ravel()[idx].astype(np.int64), p_init[idx], M, max_iter, tol)
         P[idx] = p1
         Rres[idx] = r1
-    n_prop = _propagate(P, Rres, GX, GY, fl_masked, gx, gy, coef_r, bad, M, max_iter, tol, min_zncc, max_sigma_px)
+    n_prop = _propagate(P, Rres, GX, GY, fl_masked, gx, gy, coef_r, bad, M, max_iter, tol, min_zncc, max_sigma_px,
+                        textured)
     zncc = Rres[:, 0].reshape(ny, nx)
     sig = Rres[:, 1].reshape(ny, nx)
     d = -P[:, 0].reshape(ny, nx)
@@ -435,20 +455,56 @@ def _grid_to_dense(g: np.ndarray, gxs, gys, H, W) -> np.ndarray:
     """Bilinear interpolation of a grid field onto every pixel; NaN outside the grid or next to NaN."""
     step_x = gxs[1] - gxs[0] if gxs.size > 1 else 1
     step_y = gys[1] - gys[0] if gys.size > 1 else 1
-    xs = (np.arange(W) - gxs[0]) / step_x
-    ys = (np.arange(H) - gys[0]) / step_y
-    X, Y = np.meshgrid(xs, ys)
-    out = ndimage.map_coordinates(g.astype(np.float64), np.stack([Y, X]), order=1, mode="constant",
-                                  cval=np.nan, prefilter=False)
-    return out.astype(np.float32)
+    xs = ((np.arange(W) - gxs[0]) / step_x).astype(np.float64)
+    ys = ((np.arange(H) - gys[0]) / step_y).astype(np.float64)
+    return _bilinear_separable(g.astype(np.float64), xs, ys).astype(np.float32)
 
 
-def _propagate(P, Rres, GX, GY, f, gx, gy, coef, bad, M, max_iter, tol, min_zncc, max_sigma_px) -> int:
+@nb.njit(cache=True, parallel=True)
+def _bilinear_separable(g, xs, ys):
+    ny, nx = g.shape
+    out = np.empty((ys.size, xs.size))
+    for i in nb.prange(ys.size):
+        y = ys[i]
+        for j in range(xs.size):
+            x = xs[j]
+            out[i, j] = bilinear_at(g, x, y, nx, ny)
+    return out
+
+
+@nb.njit(cache=True, inline="always")
+def bilinear_at(g, x, y, nx, ny):
+    """Exact bilinear value of ``g`` at (x, y) (index units); NaN outside or if a neighbour is NaN."""
+    if not (x >= 0.0 and y >= 0.0 and x <= nx - 1 and y <= ny - 1):
+        return np.nan
+    ix = min(int(x), nx - 2) if nx > 1 else 0
+    iy = min(int(y), ny - 2) if ny > 1 else 0
+    tx = x - ix
+    ty = y - iy
+    ix1 = min(ix + 1, nx - 1)
+    iy1 = min(iy + 1, ny - 1)
+    return ((1 - ty) * ((1 - tx) * g[iy, ix] + tx * g[iy, ix1])
+            + ty * ((1 - tx) * g[iy1, ix] + tx * g[iy1, ix1]))
+
+
+@nb.njit(cache=True, parallel=True)
+def bilinear_sample(g, mx, my):
+    """``g`` sampled bilinearly at float maps (mx, my) (same shape); NaN-propagating, exact weights."""
+    ny, nx = g.shape
+    out = np.empty(mx.shape, np.float32)
+    for i in nb.prange(mx.shape[0]):
+        for j in range(mx.shape[1]):
+            out[i, j] = bilinear_at(g, mx[i, j], my[i, j], nx, ny)
+    return out
+
+
+def _propagate(P, Rres, GX, GY, f, gx, gy, coef, bad, M, max_iter, tol, min_zncc, max_sigma_px, textured) -> int:
     """Reliability-guided propagation (Pan 2009): pop the best point, refine its 4-neighbours from it.
 
-    A neighbour is (re)computed when it has no result, or a worse ZNCC than ``min_zncc``; its
-    initial guess is the popped point's warp moved by the grid offset (first-order extrapolation).
-    Each point is tried from at most 4 neighbours. Returns the number of points changed.
+    A textured neighbour is (re)computed when it has no result, or a worse ZNCC than ``min_zncc``;
+    its initial guess is the popped point's warp moved by the grid offset (first-order
+    extrapolation), so few iterations are needed (at most 10 here). Each point is tried from at
+    most 2 neighbours. Returns the number of points changed.
     """
     ny, nx = GX.shape
     good = (Rres[:, 3] > 0) & (Rres[:, 0] >= min_zncc) & (Rres[:, 1] <= max_sigma_px)
@@ -467,7 +523,7 @@ def _propagate(P, Rres, GX, GY, f, gx, gy, coef, bad, M, max_iter, tol, min_zncc
             if ii < 0 or jj < 0 or ii >= ny or jj >= nx:
                 continue
             kk = ii * nx + jj
-            if done[kk] or tries[kk] >= 4:
+            if done[kk] or tries[kk] >= 2 or not textured[kk]:
                 continue
             tries[kk] += 1
             ddx = float(GX[ii, jj] - GX[i, j])
@@ -475,7 +531,7 @@ def _propagate(P, Rres, GX, GY, f, gx, gy, coef, bad, M, max_iter, tol, min_zncc
             p0 = P[k].copy()
             p0[0] += p0[1] * ddx + p0[2] * ddy
             p0[3] += p0[4] * ddx + p0[5] * ddy
-            p, r = icgn_single(f, gx, gy, coef, bad, int(GX[ii, jj]), int(GY[ii, jj]), p0, M, max_iter, tol)
+            p, r = icgn_single(f, gx, gy, coef, bad, int(GX[ii, jj]), int(GY[ii, jj]), p0, M, min(max_iter, 10), tol)
             if r[3] > 0 and r[0] > Rres[kk, 0]:
                 P[kk] = p
                 Rres[kk] = r

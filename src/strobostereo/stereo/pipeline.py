@@ -116,7 +116,9 @@ def match(left, right, min_disparity: float = 0.0, max_disparity: float = 64.0, 
         out = match_dic(gl, gr, min_disparity, max_disparity, **kw)
         disp, conf, sigma = out.disparity_px, out.confidence, out.sigma_px
         grid = dict(grid_x=out.grid_x, grid_y=out.grid_y, grid_disparity_px=out.grid_disparity_px,
-                    grid_confidence=out.grid_confidence, grid_sigma_px=out.grid_sigma_px)
+                    grid_confidence=out.grid_confidence, grid_sigma_px=out.grid_sigma_px,
+                    meta={"step": int(kw.get("step", 4)), "subset": int(kw.get("subset", 31)),
+                          "n_propagated": out.n_propagated})
     else:
         try:
             from strobostereo.stereo.patchmatch import match_patchmatch
@@ -167,13 +169,19 @@ class StereoReconstructor:
         ``depth_range_mm`` if given, else the dominant shift of the pair (phase correlation) ± ``search_px``.
     depth_range_mm : (z_min, z_max), optional. Converted to disparities through ``Q``.
     search_px : half-width of the automatic search range.
+    max_row_offset_px : a dominant row offset (across the epipolar lines) of at least this much in
+        the rectified pair means the calibration does not fit the images; it is reported in
+        ``Reconstruction.meta`` (``row_offset_px``, ``calibration_fits_images``).
+    follow_row_offset : match along the offset rows anyway (for frame-to-frame noise floors with a
+        doubtful calibration); the depth is then not metrologically valid.
     rectification : a precomputed rectification (else ``rectify_stereo(calib)``).
     **match_kw : passed to :func:`match` (e.g. ``step``, ``subset`` for precise mode).
     """
 
     def __init__(self, calib: StereoCalibration, mode: str = "precise", *, min_disparity: float | None = None,
                  max_disparity: float | None = None, depth_range_mm: tuple[float, float] | None = None,
-                 search_px: float = 64.0, rectification: Rectification | None = None, **match_kw):
+                 search_px: float = 64.0, rectification: Rectification | None = None,
+                 max_row_offset_px: float = 1.0, follow_row_offset: bool = False, **match_kw):
         if mode not in MODES:
             raise InputError("mode", f"unknown '{mode}' (use one of {', '.join(MODES)})")
         if not isinstance(calib, StereoCalibration):
@@ -182,6 +190,8 @@ class StereoReconstructor:
         self.mode = mode
         self.match_kw = match_kw
         self.search_px = float(search_px)
+        self.max_row_offset_px = float(max_row_offset_px)
+        self.follow_row_offset = bool(follow_row_offset)
         self.rect = rectification or rectify_stereo(calib)
         if tuple(self.rect.size) != tuple(calib.image_size):
             raise InputError("rectification", "new_size differs from the image size; not supported by reconstruct")
@@ -229,26 +239,46 @@ class StereoReconstructor:
         rl, rr = self.rect.rectify_pair(gl, gr, method=method)
         return rl, rr, in_view & np.isfinite(rl) & np.isfinite(rr)
 
-    def _auto_range(self, rl, rr, in_view) -> tuple[float, float]:
-        fl = np.where(in_view, rl, 0).astype(np.float32)
-        fr = np.where(in_view, rr, 0).astype(np.float32)
+    def dominant_shift(self, rl, rr, in_view) -> tuple[float, float]:
+        """Dominant (along, across) epipolar shift of the rectified pair by phase correlation, px.
+
+        ``along`` is a disparity; ``across`` should be ~0 for a calibration that fits the images.
+        """
+        fl = np.where(in_view, np.nan_to_num(rl), 0).astype(np.float32)
+        fr = np.where(in_view, np.nan_to_num(rr), 0).astype(np.float32)
+        # at half resolution (pyrDown low-passes first): 4× cheaper, still ~0.1 px on speckle
+        fl, fr = cv2.pyrDown(fl), cv2.pyrDown(fr)
         win = cv2.createHanningWindow(fl.shape[::-1], cv2.CV_32F)
-        (sx, sy), _ = cv2.phaseCorrelate(fr, fl, win)  # shift that maps right onto left
-        d = sy if self.rect.vertical else sx
-        return float(d - self.search_px), float(d + self.search_px)
+        (sx, sy), _ = cv2.phaseCorrelate(fr, fl, win)  # left(x, y) ≈ right(x − sx, y − sy)
+        sx, sy = 2.0 * sx, 2.0 * sy
+        return (float(sy), float(sx)) if self.rect.vertical else (float(sx), float(sy))
 
     def __call__(self, pair: FramePair) -> Reconstruction:
         rl, rr, in_view = self.rectify(pair)
         d0, d1 = self.min_disparity, self.max_disparity
+        along, across = self.dominant_shift(rl, rr, in_view)
         if d0 is None:
-            d0, d1 = self._auto_range(rl, rr, in_view)
+            d0, d1 = along - self.search_px, along + self.search_px
         vertical = self.rect.vertical
         if vertical:  # epipolar lines along columns: match the transposed pair
             rl, rr, in_view = rl.T.copy(), rr.T.copy(), in_view.T.copy()
-        res = match(rl, rr, d0, d1, self.mode, in_view=in_view, allow_nan=True, **self.match_kw)
+        kw = dict(self.match_kw)
+        residual = abs(across) >= self.max_row_offset_px
+        if residual and self.follow_row_offset:
+            # the calibration does not rectify these images; follow the offset so that matching
+            # still works, and say so in meta (triangulated depth is then not trustworthy)
+            if self.mode == "precise":
+                kw.setdefault("v0_px", -across)
+            else:
+                k = int(round(-across))
+                rr = _shift_rows(rr, k)
+        res = match(rl, rr, d0, d1, self.mode, in_view=in_view, allow_nan=True, **kw)
         if vertical:
             res = _transpose_result(res)
-        return self.triangulate(res)
+        rec = self.triangulate(res)
+        rec.meta["row_offset_px"] = -across
+        rec.meta["calibration_fits_images"] = not residual
+        return rec
 
     def triangulate(self, res: MatchResult) -> Reconstruction:
         """Depth map on the unrectified left grid and point cloud (left camera frame) from ``res``."""
@@ -283,6 +313,18 @@ class StereoReconstructor:
         return Reconstruction(depth=depth, cloud=cloud, disparity=res, rectification=self.rect,
                               meta={"mode": self.mode, "min_disparity": res.min_disparity,
                                     "max_disparity": res.max_disparity})
+
+
+def _shift_rows(img: np.ndarray, k: int) -> np.ndarray:
+    """out(y) = img(y + k), filled with 0 (uint8) or NaN (float)."""
+    if k == 0:
+        return img
+    out = np.zeros_like(img) if img.dtype.kind != "f" else np.full_like(img, np.nan)
+    if k > 0:
+        out[:-k] = img[k:]
+    else:
+        out[-k:] = img[:k]
+    return out
 
 
 def _transpose_result(r: MatchResult) -> MatchResult:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from strobostereo.calibration.rectify import Rectification
 from strobostereo.core.camera import StereoCalibration
@@ -71,11 +70,12 @@ def _has_criteria() -> bool:
 def sample_rectified(field: np.ndarray, mx: np.ndarray, my: np.ndarray, exact: bool) -> np.ndarray:
     """Bilinear sample of a rectified-grid field at (mx, my); NaN if any of the 4 neighbours is NaN.
 
-    ``exact`` uses scipy (true bilinear weights); otherwise cv2.remap, whose weights are quantised
+    ``exact`` uses true bilinear weights (numba); otherwise cv2.remap, whose weights are quantised
     to 1/32 px (fine for fast mode, not for sub-0.005 px work).
     """
     if exact:
-        return ndimage.map_coordinates(field.astype(np.float64), np.stack([my, mx]), order=1,
-                                       mode="constant", cval=np.nan, prefilter=False).astype(np.float32)
+        from strobostereo.stereo.dic import bilinear_sample
+
+        return bilinear_sample(np.asarray(field, np.float64), mx, my)
     return cv2.remap(field.astype(np.float32, copy=False), mx, my, cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
