@@ -131,6 +131,8 @@ class Flash(BaseModel):
     ``angle_deg`` is the angle of ``encoder_count`` (what the hardware realises); ``target_angle_deg``
     is the ideal uniform angle; their difference is the encoder quantisation error (≤ ½ count).
     ``time_s`` is when the encoder reaches the count at nominal speed, from the first index pulse.
+    The LED pulse starts at the count; the image's mean angle lags it by half the schedule's
+    ``pulse_angle_deg`` (the angle swept during the pulse).
     """
 
     model_config = ConfigDict(frozen=True)
@@ -617,6 +619,12 @@ def plan_schedule(
             )
     if mode == "phase-shifting" and i == 0 and s_step == 1:
         notes.append(f"the camera keeps up with all {N} angles in one revolution: F = N f_s = {F:.6g} Hz (no stroboscopic slow motion)")
+    if lead_counts and lead_s > 3 * margin:
+        notes.append(
+            f"camera lead rounded up to {lead_counts} count(s) = {lead_s * 1e6:.4g} µs (one count lasts "
+            f"{1e6 / (C * fs):.4g} µs at {rpm:g} RPM); a controller with a timer can trigger the cameras "
+            f"{margin * 1e6:g} µs before the LED instead and use a shorter exposure"
+        )
     if mode == "phase-shifting" and n_frames > 1 and speed_tol is not None:
         notes.append(
             f"fire on encoder counts: a free-running {F:.6g} Hz clock started at Z would put the last flash one count "
