@@ -57,7 +57,10 @@ def test_plan_table_shows_blur_and_exposure_budget(capsys):
     (("--rpm", "0"), "--rpm"), (("--rpm", "-90"), "--rpm"), (("--images-per-rev", "18.5"), "--images-per-rev"),
     (("--images-per-rev", "0"), "--images-per-rev"), (("--camera-fps", "0"), "--camera-fps"),
     (("--decoding", "3"), "--decoding"), (("--encoder-lines", "0"), "--encoder-lines"),
-    (("--mode", "frozen"), "--mode"),
+    (("--mode", "frozen"), "--mode"), (("--rpm", "abc"), "--rpm"), (("--rpm", "nan"), "--rpm"),
+    (("--encoder-lines", "2048.5"), "--encoder-lines"), (("--decoding", "x"), "--decoding"),
+    (("--skip", "1.5"), "--skip"), (("--averaging", "0"), "--averaging"), (("--blur-px", "-1"), "--blur-px"),
+    (("--led-max-duty", "2"), "--led-max-duty"), (("--px-per-mm", "0"), "--px-per-mm"),
 ])
 def test_plan_bad_input_one_line_exit_2(capsys, change, option):
     argv = list(BASE)

@@ -22,6 +22,17 @@ _OPTION = {
     "trigger_margin_us": "--trigger-margin-us", "max_duration_s": "--max-duration-s", "pulse width": "pulse width",
 }
 
+
+def _num(option: str, v: str | None) -> float | None:
+    """Parse a numeric option ourselves so a bad value is one line naming the option (exit 2)."""
+    if v is None:
+        return None
+    try:
+        return float(v)
+    except ValueError:
+        raise InputError(option, f"must be a number, got {v!r}") from None
+
+
 def schedule_json(sch) -> dict:
     """The ``--json`` form (:meth:`Schedule.to_json_dict`): the issue's keys first, then the rest."""
     return sch.to_json_dict()
@@ -29,31 +40,43 @@ def schedule_json(sch) -> dict:
 
 @app.command("plan")
 def plan(
-    rpm: float = typer.Option(..., "--rpm", help="Spindle speed (rev/min), > 0."),
-    images_per_rev: float = typer.Option(..., "--images-per-rev", help="N, images (angles) per revolution: a positive integer."),
-    encoder_lines: int = typer.Option(..., "--encoder-lines", help="Encoder lines per revolution."),
-    camera_fps: float = typer.Option(..., "--camera-fps", help="Cameras' maximum triggered frame rate."),
+    rpm: str = typer.Option(..., "--rpm", help="Spindle speed (rev/min), > 0."),
+    images_per_rev: str = typer.Option(..., "--images-per-rev", help="N, images (angles) per revolution: a positive integer."),
+    encoder_lines: str = typer.Option(..., "--encoder-lines", help="Encoder lines per revolution."),
+    camera_fps: str = typer.Option(..., "--camera-fps", help="Cameras' maximum triggered frame rate."),
     mode: str = typer.Option("phase-shifting", "--mode", help="phase-shifting | phase-locked"),
-    decoding: int = typer.Option(4, "--decoding", help="Quadrature decoding ×1, ×2 or ×4."),
-    exposure_us: Optional[float] = typer.Option(None, "--exposure-us", help="Camera exposure (µs); default: just holds the pulse."),
-    readout_us: Optional[float] = typer.Option(None, "--readout-us", help="Non-overlapped sensor readout (µs)."),
-    blur_px: float = typer.Option(0.5, "--blur-px", help="Blur budget (px) during the pulse."),
-    radius_mm: float = typer.Option(1.5875, "--radius-mm", help="Radius of the imaged surface (mm)."),
-    px_per_mm: Optional[float] = typer.Option(None, "--px-per-mm", help="Image scale on the part (px/mm); default 100, noted."),
-    led_max_duty: float = typer.Option(0.01, "--led-max-duty", help="LED's largest mean duty cycle, (0, 1]."),
-    min_pulse_us: float = typer.Option(1.0, "--min-pulse-us", help="Shortest pulse giving enough light (µs)."),
-    min_exposure_us: float = typer.Option(0.0, "--min-exposure-us", help="Camera's shortest exposure (µs)."),
-    max_exposure_us: Optional[float] = typer.Option(None, "--max-exposure-us", help="Camera's longest exposure (µs)."),
-    trigger_margin_us: float = typer.Option(10.0, "--trigger-margin-us", help="Camera trigger latency/jitter allowance (µs)."),
-    max_duration_s: Optional[float] = typer.Option(None, "--max-duration-s", help="Refuse plans that take longer (s)."),
-    averaging: int = typer.Option(1, "--averaging", help="Frames per angle."),
-    phase_deg: float = typer.Option(0.0, "--phase-deg", help="Angle of the first flash after the index pulse Z."),
-    skip: Optional[int] = typer.Option(None, "--skip", help="Force i, whole revolutions between flashes."),
+    decoding: str = typer.Option("4", "--decoding", help="Quadrature decoding ×1, ×2 or ×4."),
+    exposure_us: Optional[str] = typer.Option(None, "--exposure-us", help="Camera exposure (µs); default: just holds the pulse."),
+    readout_us: Optional[str] = typer.Option(None, "--readout-us", help="Non-overlapped sensor readout (µs)."),
+    blur_px: str = typer.Option("0.5", "--blur-px", help="Blur budget (px) during the pulse."),
+    radius_mm: str = typer.Option("1.5875", "--radius-mm", help="Radius of the imaged surface (mm)."),
+    px_per_mm: Optional[str] = typer.Option(None, "--px-per-mm", help="Image scale on the part (px/mm); default 100, noted."),
+    led_max_duty: str = typer.Option("0.01", "--led-max-duty", help="LED's largest mean duty cycle, (0, 1]."),
+    min_pulse_us: str = typer.Option("1.0", "--min-pulse-us", help="Shortest pulse giving enough light (µs)."),
+    min_exposure_us: str = typer.Option("0.0", "--min-exposure-us", help="Camera's shortest exposure (µs)."),
+    max_exposure_us: Optional[str] = typer.Option(None, "--max-exposure-us", help="Camera's longest exposure (µs)."),
+    trigger_margin_us: str = typer.Option("10.0", "--trigger-margin-us", help="Camera trigger latency/jitter allowance (µs)."),
+    max_duration_s: Optional[str] = typer.Option(None, "--max-duration-s", help="Refuse plans that take longer (s)."),
+    averaging: str = typer.Option("1", "--averaging", help="Frames per angle."),
+    phase_deg: str = typer.Option("0.0", "--phase-deg", help="Angle of the first flash after the index pulse Z."),
+    skip: Optional[str] = typer.Option(None, "--skip", help="Force i, whole revolutions between flashes."),
     stride: str = typer.Option("1", "--stride", help="Phase-shifting step s/N per flash (gcd(s, N) = 1), or 'auto' for the fastest."),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="Also write the schedule JSON here (atomically)."),
     as_json: bool = typer.Option(False, "--json", help="Print the schedule as JSON on stdout."),
 ) -> None:
     """Plan strobe flashes and camera triggers (seed §3.3, eqs 9–11 re-derived; docs/strobe_timing.md)."""
+    rpm, images_per_rev, encoder_lines, camera_fps, decoding = (
+        _num("--rpm", rpm), _num("--images-per-rev", images_per_rev), _num("--encoder-lines", encoder_lines),
+        _num("--camera-fps", camera_fps), _num("--decoding", decoding))
+    exposure_us, readout_us, blur_px, radius_mm, px_per_mm = (
+        _num("--exposure-us", exposure_us), _num("--readout-us", readout_us), _num("--blur-px", blur_px),
+        _num("--radius-mm", radius_mm), _num("--px-per-mm", px_per_mm))
+    led_max_duty, min_pulse_us, min_exposure_us, max_exposure_us = (
+        _num("--led-max-duty", led_max_duty), _num("--min-pulse-us", min_pulse_us),
+        _num("--min-exposure-us", min_exposure_us), _num("--max-exposure-us", max_exposure_us))
+    trigger_margin_us, max_duration_s, averaging, phase_deg, skip = (
+        _num("--trigger-margin-us", trigger_margin_us), _num("--max-duration-s", max_duration_s),
+        _num("--averaging", averaging), _num("--phase-deg", phase_deg), _num("--skip", skip))
     if mode not in ("phase-shifting", "phase-locked"):
         raise InputError("--mode", f"must be phase-shifting or phase-locked, got {mode!r}")
     if stride != "auto":

@@ -20,14 +20,15 @@ DECODINGS = (1, 2, 4)
 
 def _positive_int(what: str, v) -> int:
     """Return ``v`` as an int if it is a positive whole number, else raise :class:`InputError`."""
+    shown = f"{v:g}" if isinstance(v, float) else repr(v)
     if isinstance(v, bool):
-        raise InputError(what, f"must be a positive integer, got {v!r}")
+        raise InputError(what, f"must be a positive integer, got {shown}")
     try:
         f = float(v)
     except (TypeError, ValueError):
-        raise InputError(what, f"must be a positive integer, got {v!r}") from None
+        raise InputError(what, f"must be a positive integer, got {shown}") from None
     if not math.isfinite(f) or f != math.floor(f) or f <= 0:
-        raise InputError(what, f"must be a positive integer, got {v!r}")
+        raise InputError(what, f"must be a positive integer, got {shown}")
     return int(f)
 
 
