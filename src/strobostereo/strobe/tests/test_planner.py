@@ -46,6 +46,20 @@ def test_frequency_and_encoder_forms_are_equivalent(rpm, N, ln, dec, fps, phase)
         assert t_freq == pytest.approx(t_direct, rel=1e-12)
         assert abs(t_freq - f.time_s) <= tol * (1 + 1e-6) + 1e-12 * t_freq
         assert f.time_s == pytest.approx((f.revolution + f.encoder_count / C) / fs, rel=1e-12)
+        # physics: a part turning at f_s, lit at t_freq, shows θ = 360°·frac(f_s t) = the target angle
+        seen = 360.0 * ((fs * t_freq) % 1.0)
+        assert abs((seen - f.target_angle_deg + 180.0) % 360.0 - 180.0) < 1e-6
+
+
+@FAST
+@given(rpms, Ns, lines, decodings, fpss, phases, st.sampled_from([1, "auto"]))
+def test_stride_frequency_form_lights_the_planned_angles(rpm, N, ln, dec, fps, phase, stride):
+    s = _plan(rpm, N, ln, dec, fps, phase=phase, stride=stride)
+    fs = s.spindle_hz
+    for f, t in zip(s.frames, s.frequency_form_times()):
+        seen = 360.0 * ((fs * t) % 1.0)
+        assert abs((seen - f.target_angle_deg + 180.0) % 360.0 - 180.0) < 1e-6
+        assert abs(t - f.time_s) <= 0.5 / (s.counts_per_rev * fs) * (1 + 1e-6) + 1e-12 * t
 
 
 @FAST
@@ -56,6 +70,8 @@ def test_phase_locked_forms_are_equivalent(rpm, N, ln, dec, fps, phase, avg):
     assert s.flash_hz == pytest.approx(fs / s.skip_revolutions, rel=1e-12)
     for f, t_freq in zip(s.frames, s.frequency_form_times()):
         assert abs(t_freq - f.time_s) <= 0.5 / (C * fs) * (1 + 1e-6) + 1e-12 * t_freq
+        seen = 360.0 * ((fs * t_freq) % 1.0)
+        assert abs((seen - f.target_angle_deg + 180.0) % 360.0 - 180.0) < 1e-6
     # within an angle block the count is fixed and the flashes are exactly i revolutions apart
     for a, b in zip(s.frames, s.frames[1:]):
         if a.angle_index == b.angle_index:
