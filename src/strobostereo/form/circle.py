@@ -213,7 +213,15 @@ def reference_circle(xy, reference: str = "MZCI", what: str = "points") -> Refer
                        max_travel=np.full(2, 0.5 * r_ls), label=reference)
         c = sol.params + m
         outer, inner = sol.contacts_outer, sol.contacts_inner
-        d, _ = fun(sol.params)
+        pair = outer if reference == "MCCI" else inner
+        if reference != "MZCI" and len(pair) == 2:
+            # two (diametral) contacts: the optimum is their midpoint, where the objective is flat
+            # to second order, so the LP iteration approaches it only slowly; set it exactly.
+            cm = 0.5 * (xy[pair[0]] + xy[pair[1]])
+            dm = np.hypot(*(xy - cm).T)
+            if (dm.max() <= np.hypot(*(xy - c).T).max()) if reference == "MCCI" else (dm.min() >= np.hypot(*(xy - c).T).min()):
+                c = cm
+        d = np.hypot(*(xy - c).T)
         r = {"MZCI": 0.5 * (d.max() + d.min()), "MCCI": d.max(), "MICI": d.min()}[reference]
         certified = certify(xy, c, reference, outer, inner)
     dev_um = (d - r) * 1e3

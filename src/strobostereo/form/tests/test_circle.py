@@ -196,3 +196,34 @@ def test_upr_filter_rejects_an_open_profile():
     xy = np.c_[np.cos(th), np.sin(th)] * 10
     with pytest.raises(InputError, match="not closed"):
         upr_filter(xy, 50, what="arc.csv")
+
+
+# --- property-based ----------------------------------------------------------------------------
+
+from hypothesis import example, given, settings, strategies as st  # noqa: E402
+
+
+@example(n=8, R=1.0, rel=0.0078125, cx=0.0, cy=0.0, seed=1304)  # diametral 2-point MCCI
+@settings(max_examples=25, deadline=None)
+@given(n=st.integers(8, 400), R=st.floats(0.5, 100.0), rel=st.floats(1e-5, 1e-2),
+       cx=st.floats(-50, 50), cy=st.floats(-50, 50), seed=st.integers(0, 2**31 - 1))
+def test_reference_circle_properties(n, R, rel, cx, cy, seed):
+    rng = np.random.default_rng(seed)
+    th = np.sort(2 * np.pi * (np.arange(n) + rng.uniform(-0.3, 0.3, n)) / n)
+    amp = rel * R
+    r = R + amp * (rng.uniform(-1, 1) * np.cos(2 * th + rng.uniform(0, 6)) + rng.uniform(-1, 1) * np.cos(3 * th)
+                   + 0.3 * rng.standard_normal(n))
+    xy = np.c_[cx + r * np.cos(th), cy + r * np.sin(th)]
+    res = roundness(xy)
+    tol = 1e-12 * (R + abs(cx) + abs(cy)) * 1e3  # µm, rounding of the distances
+    mz = res["MZCI"].RONt_um
+    for ref in ("LSCI", "MCCI", "MICI"):
+        assert mz <= res[ref].RONt_um + tol  # MZ is the least RONt over all centres
+    for ref in ("MZCI", "MCCI", "MICI"):
+        assert res[ref].certified, ref
+    import trimesh.nsphere
+
+    # trimesh checks 3-point (Voronoi-vertex) circles only, so it can miss a 2-point optimum:
+    # ours must never be larger
+    _, r_peer = trimesh.nsphere.minimum_nsphere(xy)
+    assert res["MCCI"].radius_mm <= r_peer + 1e-12 * R
