@@ -1,1 +1,16 @@
-"""twin stage."""
+"""Digital twin: physically based stereo frames of rotating parts under strobe light, with exact
+ground truth (issue 6).
+
+>>> from strobostereo.twin import load_rig, make_scene, render_frame, simulate
+>>> rig = load_rig("default")               # or "ise", or a path to rig.toml
+>>> cal = rig.calibration()                 # exact StereoCalibration
+>>> fr = render_frame(rig.scaled(0.1), make_scene("plate", speckle_mm=0.8))  # doctest: +SKIP
+"""
+
+from strobostereo.twin.rig import PRESETS, Rig, load_rig, rig_from_dict
+from strobostereo.twin.scenes import MATERIALS, SCENES, Scene, make_scene
+from strobostereo.twin.render import LIGHTINGS, RenderedFrame, render_frame
+from strobostereo.twin.simulate import simulate
+
+__all__ = ["load_rig", "rig_from_dict", "Rig", "PRESETS", "make_scene", "Scene", "SCENES", "MATERIALS",
+           "render_frame", "RenderedFrame", "LIGHTINGS", "simulate"]

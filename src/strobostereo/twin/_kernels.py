@@ -1,0 +1,584 @@
+"""Numba ray-casting kernels of the digital twin (one call renders one camera view).
+
+Everything here works on flat float64 parameter arrays packed by :mod:`strobostereo.twin.render`
+so that a single compiled kernel serves every scene:
+
+* camera ``cam`` = [fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4] (OpenCV order),
+  ``Rcw`` camera→world rotation, ``C`` camera centre (world, mm);
+* scene kind 0: height field over a plane (plate, discs, board); kind 1: radial field over a
+  cylinder (gauge pin, rolls, end mill);
+* per-sample table ``samples`` rows = [dx_px, dy_px, dphi_rad, weight, is_truth].
+
+Rays go through the *distorted* model: the distortion of seed eqs 4–8 (OpenCV's Brown–Conrady
+with rational and thin-prism terms) is inverted per sample by Newton iterations to 1e-15 in
+normalised coordinates. Surfaces are intersected analytically where they are planes or circular
+cylinders and otherwise by a bracketed root search (march for the first sign change, then
+Illinois false position), so a step or a groove wall is hit where it really is.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+# material columns (see render._material_array)
+M_ALB_LO, M_ALB_HI, M_RHO_S, M_SIG_R, M_ETA, M_UV_ALB, M_TEXKIND = range(7)
+# light columns
+L_X, L_Y, L_Z, L_RADIUS, L_REFDIST, L_UV, L_TPASS, L_TBLOCK, L_AMBIENT = range(9)
+
+
+# ----------------------------------------------------------------------------------------------
+# camera model
+@njit(cache=True)
+def _distort_jac(x, y, d):
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11]
+    r2 = x * x + y * y
+    r4 = r2 * r2
+    num = 1.0 + k1 * r2 + k2 * r4 + k3 * r4 * r2
+    den = 1.0 + k4 * r2 + k5 * r4 + k6 * r4 * r2
+    rad = num / den
+    dnum = k1 + 2.0 * k2 * r2 + 3.0 * k3 * r4
+    dden = k4 + 2.0 * k5 * r2 + 3.0 * k6 * r4
+    drad = (dnum * den - num * dden) / (den * den)  # d rad / d r2
+    xd = x * rad + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x) + s1 * r2 + s2 * r4
+    yd = y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y + s3 * r2 + s4 * r4
+    j11 = rad + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x + 2.0 * s1 * x + 4.0 * s2 * r2 * x
+    j12 = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y + 2.0 * s1 * y + 4.0 * s2 * r2 * y
+    j21 = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y + 2.0 * s3 * x + 4.0 * s4 * r2 * x
+    j22 = rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x + 2.0 * s3 * y + 4.0 * s4 * r2 * y
+    return xd, yd, j11, j12, j21, j22
+
+
+@njit(cache=True)
+def undistort_newton(xd, yd, d, x0, y0):
+    """Ideal normalised point whose distortion is (xd, yd); Newton from (x0, y0)."""
+    x, y = x0, y0
+    for _ in range(30):
+        fx, fy, j11, j12, j21, j22 = _distort_jac(x, y, d)
+        ex = fx - xd
+        ey = fy - yd
+        det = j11 * j22 - j12 * j21
+        dx = (j22 * ex - j12 * ey) / det
+        dy = (-j21 * ex + j11 * ey) / det
+        x -= dx
+        y -= dy
+        if abs(dx) + abs(dy) < 1e-15:
+            break
+    return x, y
+
+
+@njit(cache=True, parallel=True)
+def undistort_grid(u, v, cam):
+    """Vectorised inverse distortion of pixel positions ``u, v`` (for tests and ground truth)."""
+    n = u.size
+    out = np.empty((n, 2))
+    d = cam[4:16]
+    for i in prange(n):
+        xd = (u[i] - cam[2]) / cam[0]
+        yd = (v[i] - cam[3]) / cam[1]
+        x, y = undistort_newton(xd, yd, d, xd, yd)
+        out[i, 0] = x
+        out[i, 1] = y
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# texture
+@njit(cache=True)
+def _bspline_w(t):
+    # cubic B-spline weights for taps i-1, i, i+1, i+2 at fractional offset t
+    it = 1.0 - t
+    w0 = it * it * it / 6.0
+    w1 = (3.0 * t * t * t - 6.0 * t * t + 4.0) / 6.0
+    w2 = (-3.0 * t * t * t + 3.0 * t * t + 3.0 * t + 1.0) / 6.0
+    w3 = t * t * t / 6.0
+    return w0, w1, w2, w3
+
+
+@njit(cache=True)
+def tex_spline(coef, a, b, a0, b0, da, db, wrap_a):
+    """Cubic B-spline texture at surface coordinates (a, b) mm (a periodic when ``wrap_a``)."""
+    nb, na = coef.shape
+    fa = (a - a0) / da
+    fb = (b - b0) / db
+    ia = math.floor(fa)
+    ib = math.floor(fb)
+    wa0, wa1, wa2, wa3 = _bspline_w(fa - ia)
+    wb0, wb1, wb2, wb3 = _bspline_w(fb - ib)
+    acc = 0.0
+    for jb in range(4):
+        wb = wb0 if jb == 0 else (wb1 if jb == 1 else (wb2 if jb == 2 else wb3))
+        rb = ib - 1 + jb
+        if rb < 0:
+            rb = 0
+        elif rb >= nb:
+            rb = nb - 1
+        row = 0.0
+        for ja in range(4):
+            wa = wa0 if ja == 0 else (wa1 if ja == 1 else (wa2 if ja == 2 else wa3))
+            ra = ia - 1 + ja
+            if wrap_a:
+                ra = ra % na
+            elif ra < 0:
+                ra = 0
+            elif ra >= na:
+                ra = na - 1
+            row += wa * coef[rb, ra]
+        acc += wb * row
+    return acc
+
+
+@njit(cache=True)
+def _smooth_sign(x, w):
+    return math.tanh(x / w)
+
+
+@njit(cache=True)
+def tex_checker(u, v, sq, w, nsu, nsv, border):
+    """Band-limited chessboard in board coordinates (u, v) mm, origin at the first inner corner.
+
+    The edge profile tanh(s·sin(πu/s)/(πw)) is odd about every edge, so corners stay saddle points
+    exactly where the board says they are.
+    """
+    # board squares span u in [-sq, (nsu-1)·sq]; a white border of ``border`` mm surrounds them
+    lo_u = -sq
+    hi_u = (nsu - 1) * sq
+    lo_v = -sq
+    hi_v = (nsv - 1) * sq
+    if u < lo_u - border or u > hi_u + border or v < lo_v - border or v > hi_v + border:
+        return -1.0  # off the board
+    gu = _smooth_sign(sq / math.pi * math.sin(math.pi * u / sq), w)
+    gv = _smooth_sign(sq / math.pi * math.sin(math.pi * v / sq), w)
+    # fade the pattern to white across the outer square edges (same soft profile)
+    inside = (0.5 + 0.5 * _smooth_sign(u - lo_u, w)) * (0.5 + 0.5 * _smooth_sign(hi_u - u, w))
+    inside *= (0.5 + 0.5 * _smooth_sign(v - lo_v, w)) * (0.5 + 0.5 * _smooth_sign(hi_v - v, w))
+    val = 0.5 - 0.5 * gu * gv  # dark where sin·sin > 0: square (0,0) dark
+    return 1.0 - inside * (1.0 - val)
+
+
+# ----------------------------------------------------------------------------------------------
+# surfaces
+@njit(cache=True)
+def plane_height(u, v, geo, feats):
+    """Height (mm, along the plane normal) of the plate surface at (u, v)."""
+    kappa = geo[14]
+    h = -0.5 * kappa * u * u + geo[15]  # gentle cylindrical curvature + film thickness
+    for i in range(feats.shape[0]):
+        typ = feats[i, 0]
+        du = u - feats[i, 1]
+        dv = v - feats[i, 2]
+        s = feats[i, 3]
+        if typ == 0.0:
+            if du * du + dv * dv <= s * s:
+                h += feats[i, 4]
+        else:
+            if abs(du) <= s and abs(dv) <= s:
+                h += feats[i, 4]
+    return h
+
+
+@njit(cache=True)
+def _wrap_pi(a):
+    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+
+
+@njit(cache=True)
+def radial_r(cth, sth, th, z, geo, harm, defects, pat):
+    """Radius r(θ, z) of a rotating part in its own frame (θ rad, z mm along the axis).
+
+    r = R + taper·z + barrel·(1-(2z/L)²) + Σ (a_k cos kθ + b_k sin kθ) − dents + pattern.
+    """
+    R0 = geo[12]
+    L = 2.0 * geo[13]
+    r = R0 + geo[14] * z + geo[15] * (1.0 - (2.0 * z / L) ** 2) + geo[18]
+    # harmonics by the angle-addition recurrence (no trig per term)
+    ck, sk = 1.0, 0.0
+    kprev = 0
+    for i in range(harm.shape[0]):
+        k = int(harm[i, 0])
+        while kprev < k:
+            ck, sk = ck * cth - sk * sth, sk * cth + ck * sth
+            kprev += 1
+        r += harm[i, 1] * ck + harm[i, 2] * sk
+    for i in range(defects.shape[0]):
+        dth = _wrap_pi(th - defects[i, 0])
+        ds = R0 * dth
+        dz = z - defects[i, 1]
+        q = ds * ds / (2.0 * defects[i, 3] ** 2) + dz * dz / (2.0 * defects[i, 4] ** 2)
+        if q < 40.0:
+            r -= defects[i, 2] * math.exp(-q)
+    ptype = pat[0]
+    if ptype == 1.0:
+        # recessed (depth > 0) or raised square pads on a grid in (s, z); pat = [1, n_around, pitch_z, half_s, half_z, depth, z0]
+        n_around = pat[1]
+        ths = th % (2.0 * math.pi)
+        cell = ths / (2.0 * math.pi) * n_around
+        fs = (cell - math.floor(cell) - 0.5) * (2.0 * math.pi * R0 / n_around)
+        cz = (z - pat[6]) / pat[2]
+        fz = (cz - math.floor(cz) - 0.5) * pat[2]
+        if abs(fs) <= pat[3] and abs(fz) <= pat[4]:
+            r -= pat[5]
+    elif ptype == 2.0:
+        # helical flutes; pat = [2, n_flutes, lead_mm, w_frac, depth]
+        nf = pat[1]
+        psi = (th - 2.0 * math.pi * z / pat[2]) * nf / (2.0 * math.pi)
+        psi = psi - math.floor(psi)
+        w = pat[3]
+        if psi < w:
+            q = 2.0 * psi / w - 1.0
+            r -= pat[4] * math.sqrt(max(0.0, 1.0 - q * q))
+    elif ptype == 3.0:
+        # embossed dots with a raised-cosine edge; pat = [3, n_around, pitch_z, radius, height, edge, z0]
+        n_around = pat[1]
+        ths = th % (2.0 * math.pi)
+        cell = ths / (2.0 * math.pi) * n_around
+        fs = (cell - math.floor(cell) - 0.5) * (2.0 * math.pi * R0 / n_around)
+        cz = (z - pat[6]) / pat[2]
+        fz = (cz - math.floor(cz) - 0.5) * pat[2]
+        rho = math.sqrt(fs * fs + fz * fz)
+        rad = pat[3]
+        edge = pat[5]
+        if rho <= rad - edge:
+            r += pat[4]
+        elif rho < rad:
+            r += pat[4] * 0.5 * (1.0 + math.cos(math.pi * (rho - (rad - edge)) / edge))
+    return r
+
+
+@njit(cache=True)
+def radial_grid(th, zs, geo, harm, defects, pat):
+    """r(θ, z) on a grid (len(zs), len(th)) — for the analytic form truth."""
+    out = np.empty((zs.size, th.size))
+    for i in range(zs.size):
+        for j in range(th.size):
+            out[i, j] = radial_r(math.cos(th[j]), math.sin(th[j]), th[j], zs[i], geo, harm, defects, pat)
+    return out
+
+
+@njit(cache=True)
+def _cyl_f(t, p1, p2, pa, d1, d2, da, cphi, sphi, geo, harm, defects, pat):
+    x = p1 + t * d1
+    y = p2 + t * d2
+    z = pa + t * da
+    rho = math.sqrt(x * x + y * y)
+    cw = x / rho
+    sw = y / rho
+    # part angle θ = world angle − φ (the part has turned by φ)
+    cth = cw * cphi + sw * sphi
+    sth = sw * cphi - cw * sphi
+    th = math.atan2(sth, cth)
+    return rho - radial_r(cth, sth, th, z, geo, harm, defects, pat), th, z
+
+
+@njit(cache=True)
+def _root(fa, fb, ta, tb, kind, p0, p1, p2, d0, d1, d2, cphi, sphi, geo, harm, defects, pat):
+    # Illinois false position on a bracket with fa > 0 >= fb
+    th = 0.0
+    z = 0.0
+    side = 0
+    t = tb
+    for _ in range(100):
+        t = (ta * fb - tb * fa) / (fb - fa)
+        if not (t > min(ta, tb) and t < max(ta, tb)):
+            t = 0.5 * (ta + tb)
+        f, th, z = _eval_f(t, kind, p0, p1, p2, d0, d1, d2, cphi, sphi, geo, harm, defects, pat)
+        if f > 0.0:
+            ta, fa = t, f
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        else:
+            tb, fb = t, f
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        if abs(tb - ta) < 1e-11 or f == 0.0:
+            break
+    return t, th, z
+
+
+@njit(cache=True)
+def _eval_f(t, kind, p0, p1, p2, d0, d1, d2, cphi, sphi, geo, harm, defects, pat):
+    if kind == 1:
+        return _cyl_f(t, p0, p1, p2, d0, d1, d2, cphi, sphi, geo, harm, defects, pat)
+    # plane: p = (u0, v0, w0), d = (du, dv, dw)
+    u = p0 + t * d0
+    v = p1 + t * d1
+    w = p2 + t * d2
+    return w - plane_height(u, v, geo, harm), u, v
+
+
+@njit(cache=True)
+def intersect(ox, oy, oz, dx, dy, dz, kind, geo, harm, defects, pat, nmarch, cphi, sphi):
+    """First hit of the ray o + t·d (world). Returns (hit, t, a, b) with (a, b) surface coordinates:
+    (θ rad, z mm) for kind 1, (u, v) mm for kind 0. For kind 0 ``harm`` holds the plate features."""
+    if kind == 0:
+        rx, ry, rz = ox - geo[0], oy - geo[1], oz - geo[2]
+        p0 = rx * geo[3] + ry * geo[4] + rz * geo[5]
+        p1 = rx * geo[6] + ry * geo[7] + rz * geo[8]
+        p2 = rx * geo[9] + ry * geo[10] + rz * geo[11]
+        q0 = dx * geo[3] + dy * geo[4] + dz * geo[5]
+        q1 = dx * geo[6] + dy * geo[7] + dz * geo[8]
+        q2 = dx * geo[9] + dy * geo[10] + dz * geo[11]
+        if q2 >= 0.0:
+            return False, 0.0, 0.0, 0.0
+        hmax, hmin = geo[16], geo[17]
+        ta = (p2 - hmax) / (-q2)
+        tb = (p2 - hmin) / (-q2)
+        if hmax == hmin:
+            t = ta
+            u = p0 + t * q0
+            v = p1 + t * q1
+        else:
+            fa, _, _ = _eval_f(ta, 0, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
+            found = False
+            tprev, fprev = ta, fa
+            for k in range(1, nmarch + 1):
+                tk = ta + (tb - ta) * k / nmarch
+                fk, _, _ = _eval_f(tk, 0, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
+                if fk <= 0.0:
+                    found = True
+                    break
+                tprev, fprev = tk, fk
+            if not found:
+                return False, 0.0, 0.0, 0.0
+            t, u, v = _root(fprev, fk, tprev, tk, 0, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
+        if abs(u) > geo[19] or abs(v) > geo[20]:
+            return False, 0.0, 0.0, 0.0
+        return True, t, u, v
+    # cylinder: axis point geo[0:3], axis a geo[3:6], e1 geo[6:9], e2 geo[9:12]
+    rx, ry, rz = ox - geo[0], oy - geo[1], oz - geo[2]
+    p0 = rx * geo[6] + ry * geo[7] + rz * geo[8]
+    p1 = rx * geo[9] + ry * geo[10] + rz * geo[11]
+    p2 = rx * geo[3] + ry * geo[4] + rz * geo[5]
+    q0 = dx * geo[6] + dy * geo[7] + dz * geo[8]
+    q1 = dx * geo[9] + dy * geo[10] + dz * geo[11]
+    q2 = dx * geo[3] + dy * geo[4] + dz * geo[5]
+    qa = q0 * q0 + q1 * q1
+    if qa <= 0.0:
+        return False, 0.0, 0.0, 0.0
+    qb = p0 * q0 + p1 * q1
+    pp = p0 * p0 + p1 * p1
+    rmax, rmin = geo[16], geo[17]
+    disc = qb * qb - qa * (pp - rmax * rmax)
+    if disc < 0.0:
+        return False, 0.0, 0.0, 0.0
+    ta = (-qb - math.sqrt(disc)) / qa
+    disc_i = qb * qb - qa * (pp - rmin * rmin)
+    tb = (-qb - math.sqrt(disc_i)) / qa if disc_i >= 0.0 else -qb / qa
+    if ta < 0.0:
+        return False, 0.0, 0.0, 0.0
+    fa, th, z = _cyl_f(ta, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
+    if nmarch <= 1 and disc_i >= 0.0:
+        # smooth part: safeguarded Newton from the nominal cylinder, using dρ/dt (∂r/∂t is tiny)
+        disc_n = qb * qb - qa * (pp - geo[12] * geo[12])
+        t = (-qb - math.sqrt(max(disc_n, 0.0))) / qa
+        lo, hi = ta, tb
+        ok = False
+        for _ in range(12):
+            f, th, z = _cyl_f(t, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
+            if f > 0.0:
+                lo = t
+            else:
+                hi = t
+            x = p0 + t * q0
+            y = p1 + t * q1
+            drho = (x * q0 + y * q1) / math.sqrt(x * x + y * y)
+            if drho >= -1e-12:
+                break
+            tn = t - f / drho
+            if not (tn >= lo and tn <= hi):
+                break
+            if abs(tn - t) < 1e-11:
+                t = tn
+                ok = True
+                break
+            t = tn
+        if ok:
+            f, th, z = _cyl_f(t, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
+        else:
+            fb, _, _ = _cyl_f(tb, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
+            if fb > 0.0:
+                return False, 0.0, 0.0, 0.0
+            t, th, z = _root(fa, fb, ta, tb, 1, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
+    else:
+        found = False
+        n = max(nmarch, 1)
+        tprev, fprev = ta, fa
+        fk = fa
+        tk = ta
+        for k in range(1, n + 1):
+            tk = ta + (tb - ta) * k / n
+            fk, _, _ = _cyl_f(tk, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
+            if fk <= 0.0:
+                found = True
+                break
+            tprev, fprev = tk, fk
+        if not found:
+            return False, 0.0, 0.0, 0.0
+        t, th, z = _root(fprev, fk, tprev, tk, 1, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
+    if abs(z) > geo[13]:
+        return False, 0.0, 0.0, 0.0
+    return True, t, th, z
+
+
+@njit(cache=True)
+def surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat):
+    """Unit outward normal (world) at surface coordinates (a, b) by central differences of the field.
+
+    Across a wall (a step in the field) the difference quotient is large, so the normal turns into
+    the wall, as it should."""
+    h = 2e-4
+    if kind == 0:
+        hu = (plane_height(a + h, b, geo, harm) - plane_height(a - h, b, geo, harm)) / (2 * h)
+        hv = (plane_height(a, b + h, geo, harm) - plane_height(a, b - h, geo, harm)) / (2 * h)
+        nx = geo[9] - hu * geo[3] - hv * geo[6]
+        ny = geo[10] - hu * geo[4] - hv * geo[7]
+        nz = geo[11] - hu * geo[5] - hv * geo[8]
+    else:
+        R0 = geo[12]
+        dth = h / R0
+        th = a
+        z = b
+        rp = radial_r(math.cos(th + dth), math.sin(th + dth), th + dth, z, geo, harm, defects, pat)
+        rm = radial_r(math.cos(th - dth), math.sin(th - dth), th - dth, z, geo, harm, defects, pat)
+        r0 = radial_r(math.cos(th), math.sin(th), th, z, geo, harm, defects, pat)
+        rzp = radial_r(math.cos(th), math.sin(th), th, z + h, geo, harm, defects, pat)
+        rzm = radial_r(math.cos(th), math.sin(th), th, z - h, geo, harm, defects, pat)
+        drdth = (rp - rm) / (2 * dth)
+        drdz = (rzp - rzm) / (2 * h)
+        # world angle of the point
+        thw = th
+        cw = math.cos(thw) * cphi - math.sin(thw) * sphi
+        sw = math.sin(thw) * cphi + math.cos(thw) * sphi
+        # radial and tangential unit vectors in world
+        erx = cw * geo[6] + sw * geo[9]
+        ery = cw * geo[7] + sw * geo[10]
+        erz = cw * geo[8] + sw * geo[11]
+        etx = -sw * geo[6] + cw * geo[9]
+        ety = -sw * geo[7] + cw * geo[10]
+        etz = -sw * geo[8] + cw * geo[11]
+        g = drdth / r0
+        nx = erx - g * etx - drdz * geo[3]
+        ny = ery - g * ety - drdz * geo[4]
+        nz = erz - g * etz - drdz * geo[5]
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    return nx / nn, ny / nn, nz / nn
+
+
+@njit(cache=True)
+def shade(kind, a, b, px, py, pz, dx, dy, dz, cphi, sphi, geo, harm, defects, pat, tex, texp, mat, light):
+    """Radiance (relative: 1 = white Lambertian facing the strobe at the reference distance)."""
+    nx, ny, nz = surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat)
+    dn = math.sqrt(dx * dx + dy * dy + dz * dz)
+    vx, vy, vz = -dx / dn, -dy / dn, -dz / dn
+    ndv = nx * vx + ny * vy + nz * vz
+    if ndv < 0.0:  # seen from behind (grazing numerical case): flip
+        nx, ny, nz = -nx, -ny, -nz
+        ndv = -ndv
+    lx, ly, lz = light[L_X] - px, light[L_Y] - py, light[L_Z] - pz
+    dist = math.sqrt(lx * lx + ly * ly + lz * lz)
+    lx /= dist
+    ly /= dist
+    lz /= dist
+    cos_i = nx * lx + ny * ly + nz * lz
+    if cos_i < 0.0:
+        cos_i = 0.0
+    fall = (light[L_REFDIST] / dist) ** 2
+    # specular: Gaussian lobe about the mirror direction of the view, widened by the source size
+    rx = 2.0 * ndv * nx - vx
+    ry = 2.0 * ndv * ny - vy
+    rz = 2.0 * ndv * nz - vz
+    c = rx * lx + ry * ly + rz * lz
+    c = min(1.0, max(-1.0, c))
+    psi = math.acos(c)
+    alpha = light[L_RADIUS] / dist
+    sig2 = mat[M_SIG_R] ** 2 + alpha * alpha
+    lobe = math.exp(-psi * psi / (2.0 * sig2)) / (2.0 * sig2)
+    # texture value in [0, 1] at the surface coordinates
+    tk = mat[M_TEXKIND]
+    if tk == 1.0:
+        tv = tex_checker(a, b, texp[0], texp[1], texp[2], texp[3], texp[4])
+        if tv < 0.0:
+            tv = 0.0
+    elif tk == 0.0:
+        if kind == 1:
+            s = (a % (2.0 * math.pi)) * geo[12]
+            tv = tex_spline(tex, s, b, texp[0], texp[1], texp[2], texp[3], True)
+        else:
+            tv = tex_spline(tex, a, b, texp[0], texp[1], texp[2], texp[3], False)
+    else:
+        tv = 0.5
+    spec = mat[M_RHO_S] * cos_i * lobe * fall
+    if light[L_UV] > 0.0:
+        # FSS: film emits isotropically ∝ particle density; long-pass filter leaks the excitation
+        emit = mat[M_ETA] * tv * cos_i * fall
+        refl = mat[M_UV_ALB] * cos_i * fall + spec
+        return light[L_TPASS] * emit + light[L_TBLOCK] * refl + light[L_AMBIENT]
+    alb = mat[M_ALB_LO] + (mat[M_ALB_HI] - mat[M_ALB_LO]) * tv
+    return alb * cos_i * fall + spec + light[L_AMBIENT]
+
+
+@njit(cache=True, parallel=True)
+def render_view(cam, Rcw, C, W, H, kind, geo, harm, defects, pat, nmarch, tex, texp, mat, light,
+                samples, phi0, background, out_rad, out_depth, out_a, out_b, out_vis):
+    """Render one camera: mean radiance over ``samples`` per pixel, and the truth of the centre ray."""
+    d = cam[4:16]
+    fx, fy, cx, cy = cam[0], cam[1], cam[2], cam[3]
+    ns = samples.shape[0]
+    cph = np.cos(phi0 + samples[:, 2])
+    sph = np.sin(phi0 + samples[:, 2])
+    for row in prange(H):
+        gx, gy = (0.0 - cx) / fx, (row - cy) / fy
+        for col in range(W):
+            acc = 0.0
+            wsum = 0.0
+            out_vis[row, col] = False
+            out_depth[row, col] = np.nan
+            out_a[row, col] = np.nan
+            out_b[row, col] = np.nan
+            # exact inverse distortion at the pixel centre (Newton, warm-started from the last pixel)
+            xc, yc = undistort_newton((col - cx) / fx, (row - cy) / fy, d, gx, gy)
+            gx, gy = xc, yc
+            _, _, j11, j12, j21, j22 = _distort_jac(xc, yc, d)
+            det = j11 * j22 - j12 * j21
+            for s in range(ns):
+                u = col + samples[s, 0]
+                v = row + samples[s, 1]
+                xd = (u - cx) / fx
+                yd = (v - cy) / fy
+                # sub-pixel sample: first-order guess from the centre's Jacobian, then one Newton step
+                ex = samples[s, 0] / fx
+                ey = samples[s, 1] / fy
+                x = xc + (j22 * ex - j12 * ey) / det
+                y = yc + (-j21 * ex + j11 * ey) / det
+                fxd, fyd, k11, k12, k21, k22 = _distort_jac(x, y, d)
+                rx_ = fxd - xd
+                ry_ = fyd - yd
+                dt = k11 * k22 - k12 * k21
+                x -= (k22 * rx_ - k12 * ry_) / dt
+                y -= (-k21 * rx_ + k11 * ry_) / dt
+                # ray direction with camera-z = 1, so t is the depth z in this camera
+                wx = Rcw[0, 0] * x + Rcw[0, 1] * y + Rcw[0, 2]
+                wy = Rcw[1, 0] * x + Rcw[1, 1] * y + Rcw[1, 2]
+                wz = Rcw[2, 0] * x + Rcw[2, 1] * y + Rcw[2, 2]
+                cphi = cph[s]
+                sphi = sph[s]
+                hit, t, a, b = intersect(C[0], C[1], C[2], wx, wy, wz, kind, geo, harm, defects, pat, nmarch, cphi, sphi)
+                w = samples[s, 3]
+                if hit:
+                    px = C[0] + t * wx
+                    py = C[1] + t * wy
+                    pz = C[2] + t * wz
+                    acc += w * shade(kind, a, b, px, py, pz, wx, wy, wz, cphi, sphi, geo, harm, defects, pat, tex, texp, mat, light)
+                    if samples[s, 4] > 0.0:
+                        out_vis[row, col] = True
+                        out_depth[row, col] = t
+                        out_a[row, col] = a
+                        out_b[row, col] = b
+                else:
+                    acc += w * background
+                wsum += w
+            out_rad[row, col] = acc / wsum
