@@ -78,40 +78,51 @@ def _weights(I0, lut, y, x, half, step, wbuf):
 
 @njit(cache=True, fastmath=True)
 def _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, best):
-    """m(p, f) of PMS eq. 2 with early termination once the partial sum exceeds ``best``."""
+    """m(p, f) of PMS eq. 2 with early termination once the partial sum exceeds ``best``.
+
+    ``I1`` carries one padding column on the right (``W + 1``) so linear interpolation needs no
+    branch; window samples outside ``I0`` have zero weight in ``wbuf``.
+    """
     H, W = I0.shape[0], I0.shape[1]
-    rho_max = (1.0 - alpha) * tau_c + alpha * tau_g
+    al = np.float32(alpha)
+    ial = np.float32(1.0 - alpha)
+    tc = np.float32(tau_c)
+    tg = np.float32(tau_g)
+    rho_max = ial * tc + al * tg
+    wm1 = np.float32(W - 1)
+    one = np.float32(1.0)
     cost = 0.0
     k = 0
     nx = (2 * half) // step + 1
+    x_lo = x - half
+    dd = np.float32(a * step)
     for dy in range(-half, half + 1, step):
         qy = y + dy
         if qy < 0 or qy >= H:
             k += nx
             continue
-        for dx in range(-half, half + 1, step):
-            w = wbuf[k]
-            k += 1
+        d = np.float32(a * x_lo + b * qy + c)  # plane disparity at the row's first sample (eq. 1)
+        rs = np.float32(0.0)
+        for j in range(nx):
+            qx = x_lo + j * step
+            w = wbuf[k + j]
+            xm = np.float32(qx) - d
+            d += dd
             if w == 0.0:
                 continue
-            qx = x + dx
-            xm = qx - (a * qx + b * qy + c)
-            if xm < 0.0 or xm > W - 1.0:
-                cost += w * rho_max
+            if xm < 0.0 or xm > wm1:
+                rs += w * rho_max
                 continue
             x0 = int(xm)
-            f = xm - x0
-            x1 = x0 + 1 if x0 < W - 1 else x0
-            g = 1.0 - f
-            dc = (abs(I0[qy, qx, 0] - (g * I1[qy, x0, 0] + f * I1[qy, x1, 0]))
-                  + abs(I0[qy, qx, 1] - (g * I1[qy, x0, 1] + f * I1[qy, x1, 1]))
-                  + abs(I0[qy, qx, 2] - (g * I1[qy, x0, 2] + f * I1[qy, x1, 2])))
-            dg = abs(I0[qy, qx, 3] - (g * I1[qy, x0, 3] + f * I1[qy, x1, 3]))
-            if dc > tau_c:
-                dc = tau_c
-            if dg > tau_g:
-                dg = tau_g
-            cost += w * ((1.0 - alpha) * dc + alpha * dg)
+            f = xm - np.float32(x0)
+            g = one - f
+            dc = (abs(I0[qy, qx, 0] - (g * I1[qy, x0, 0] + f * I1[qy, x0 + 1, 0]))
+                  + abs(I0[qy, qx, 1] - (g * I1[qy, x0, 1] + f * I1[qy, x0 + 1, 1]))
+                  + abs(I0[qy, qx, 2] - (g * I1[qy, x0, 2] + f * I1[qy, x0 + 1, 2])))
+            dg = abs(I0[qy, qx, 3] - (g * I1[qy, x0, 3] + f * I1[qy, x0 + 1, 3]))
+            rs += w * (ial * min(dc, tc) + al * min(dg, tg))  # eq. 5, truncated
+        k += nx
+        cost += rs
         if cost >= best:
             return cost
     return cost
@@ -150,7 +161,7 @@ def init_planes(planes, H, W, d_min, d_max, seed, view, max_slant):
 
 
 @njit(cache=True, parallel=True)
-def init_costs(I0, I1, lut, planes, costs, half, step, alpha, tau_c, tau_g):
+def eval_costs(I0, I1, lut, planes, costs, half, step, alpha, tau_c, tau_g):
     H, W = I0.shape[0], I0.shape[1]
     nw = ((2 * half) // step + 1) ** 2
     for y in prange(H):
@@ -201,6 +212,8 @@ def sweep(I0, I1, lut, planes, costs, other_planes, colour, it, seed, view, half
                 if nx < 0 or nx >= W or ny < 0 or ny >= H:
                     continue
                 a, b, c = planes[ny, nx, 0], planes[ny, nx, 1], planes[ny, nx, 2]
+                if a == ba and b == bb and c == bc:
+                    continue  # converged neighbours often share p's plane: nothing to test
                 z = a * x + b * y + c
                 if z < d_min or z > d_max:
                     continue

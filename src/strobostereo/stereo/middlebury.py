@@ -57,8 +57,9 @@ class MiddleburyScene:
     masks : dict[str, (H, W) bool]
         Evaluation regions: always ``"all"`` and ``"nonocc"``; ``"disc"`` for the v2 scenes.
     d_min, d_max : int
-        Disparity search range in px (inclusive), as the data set publishes it (v2 ``info.txt``,
-        2014 ``ndisp``) or ``[0, ceil(max GT) + 1]`` where no range is published.
+        Disparity search range in px (inclusive), as the data set publishes it (v2 ``info.txt``
+        widened to the GT's maximum where that exceeds N − 1, 2014 ``ndisp``) or
+        ``[0, ceil(max GT) + 1]`` where no range is published.
     calib : dict
         Parsed ``calib.txt`` (2014 Q) or the published calibration (scikit-image Motorcycle).
     """
@@ -228,7 +229,9 @@ def load_v2(root: str | os.PathLike, scene: str) -> MiddleburyScene:
         "all": read_grey(d / "all.png") == 255,
         "disc": disc == 255,
     }
-    return MiddleburyScene(f"v2/{scene}", read_colour(d / "imL.png"), read_colour(d / "imR.png"), gt, masks, 0, n - 1)
+    # info.txt's range [0, N − 1] is not quite inclusive (venus GT reaches 19.75 with N = 19)
+    hi = max(n - 1, int(np.ceil(np.nanmax(gt))))
+    return MiddleburyScene(f"v2/{scene}", read_colour(d / "imL.png"), read_colour(d / "imR.png"), gt, masks, 0, hi)
 
 
 def read_v2_result(path: str | os.PathLike, scene: str) -> np.ndarray:

@@ -53,11 +53,35 @@ def _stack(img3: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate([img3, _gradient_x(img3)[..., None]], axis=2), dtype=np.float32)
 
 
+def _to_8bit_scale(L, R, dt_l, dt_r):
+    """Map both views with one linear map onto the 0..255 scale of PMS's γ, τ_col, τ_grad.
+
+    uint8 and floats already within 0..255 (e.g. grey converted from 8-bit) are kept; floats
+    within 0..1 are ×255; anything else (uint16, 12-bit, other floats) is stretched from the pair's
+    joint min..max, which keeps the photometric relation between the views.
+    """
+    lo, hi = float(min(L.min(), R.min())), float(max(L.max(), R.max()))
+    if dt_l == np.uint8 and dt_r == np.uint8:
+        return L, R
+    if dt_l.kind == "f" and dt_r.kind == "f" and lo >= 0.0:
+        if hi <= 1.0:
+            return L * 255.0, R * 255.0
+        if hi <= 255.0:
+            return L, R
+    s = 255.0 / (hi - lo) if hi > lo else 1.0
+    return (L - lo) * s, (R - lo) * s
+
+
+def _pad(a: np.ndarray) -> np.ndarray:
+    # one replicated column on the right: branch-free linear interpolation in the kernel
+    return np.ascontiguousarray(np.concatenate([a, a[:, -1:]], axis=1))
+
+
 def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 35, window_step: int = 2,
-                     iterations: int = 6, gamma: float = 10.0, alpha: float = 0.9, tau_col: float = 10.0,
+                     iterations: int = 2, coarse_step: int = 4, coarse_iterations: int = 0, gamma: float = 10.0, alpha: float = 0.9, tau_col: float = 10.0,
                      tau_grad: float = 2.0, lr_tol_px: float = 1.0, max_slant_deg: float = 75.0,
                      refine_min_px: float = 0.1, view_propagation: bool = True, fill: bool = True,
-                     seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+                     init: str = "sgbm", seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Left-view disparity of a rectified pair by PatchMatch Stereo (Bleyer et al., BMVC 2011).
 
     Parameters
@@ -107,6 +131,8 @@ def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 3
                          f"{R.shape[1]}×{R.shape[0]} px")
     if not (np.isfinite(d_min) and np.isfinite(d_max)) or d_max <= d_min:
         raise InputError("disparity range", f"need finite d_min < d_max, got [{d_min}, {d_max}]")
+    if init not in ("sgbm", "random"):
+        raise InputError("init", f"must be 'sgbm' or 'random', got {init!r}")
     if window < 3 or window % 2 == 0:
         raise InputError("window", f"must be an odd size ≥ 3 px, got {window}")
     if window_step < 1 or window_step > window // 2:
@@ -117,32 +143,45 @@ def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 3
         raise InputError("max_slant_deg", f"must be in (0, 90), got {max_slant_deg}")
 
     # one common linear map onto 0..255 (keeps the photometric relation between the views)
-    if not (np.asarray(left).dtype == np.uint8 and np.asarray(right).dtype == np.uint8):
-        lo, hi = float(min(L.min(), R.min())), float(max(L.max(), R.max()))
-        s = 255.0 / (hi - lo) if hi > lo else 1.0
-        L = (L - lo) * s
-        R = (R - lo) * s
+    L, R = _to_8bit_scale(L, R, np.asarray(left).dtype, np.asarray(right).dtype)
     H, W = L.shape[:2]
     half = window // 2
     step = int(window_step)
     # reference view 0 = left, other = right; view 1 = mirrored right, other = mirrored left
     I = [_stack(L), _stack(R[:, ::-1].copy())]
-    O = [_stack(R), _stack(L[:, ::-1].copy())]
+    O = [_pad(_stack(R)), _pad(_stack(L[:, ::-1].copy()))]
     lut = np.exp(-np.arange(3 * 256 + 1, dtype=np.float64) / gamma).astype(np.float32)  # PMS eq. 3
     dmin, dmax = float(d_min), float(d_max)
     slant = np.deg2rad(max_slant_deg)
 
     planes = [np.empty((H, W, 3), np.float64) for _ in range(2)]
     costs = [np.empty((H, W), np.float64) for _ in range(2)]
+    seeds = _sgbm_seed(L, R, dmin, dmax) if init == "sgbm" else (None, None)
     for v in range(2):
         K.init_planes(planes[v], H, W, dmin, dmax, int(seed), v, slant)
-        K.init_costs(I[v], O[v], lut, planes[v], costs[v], half, step, alpha, tau_col, tau_grad)
-    for it in range(iterations):
+        if seeds[v] is not None:  # fronto-parallel plane through the SGBM disparity where it is valid
+            ok = np.isfinite(seeds[v])
+            planes[v][ok, 0] = 0.0
+            planes[v][ok, 1] = 0.0
+            planes[v][ok, 2] = seeds[v][ok]
+        K.eval_costs(I[v], O[v], lut, planes[v], costs[v], half, max(int(coarse_step), step) if coarse_iterations else step,
+                     alpha, tau_col, tau_grad)
+    # coarse-to-fine window sampling: the first sweeps only need to find the right basin
+    schedule = [max(int(coarse_step), step)] * int(coarse_iterations) + [step] * int(iterations)
+    cur = step
+    for it, st in enumerate(schedule):
+        if st != cur:
+            for v in range(2):  # stored costs must be of the current sampling
+                K.eval_costs(I[v], O[v], lut, planes[v], costs[v], half, st, alpha, tau_col, tau_grad)
+            cur = st
         for v in range(2):
             for colour in (0, 1):
                 K.sweep(I[v], O[v], lut, planes[v], costs[v], planes[1 - v], colour, it, int(seed), v, half,
-                        step, alpha, tau_col, tau_grad, dmin, dmax, slant, bool(view_propagation),
+                        st, alpha, tau_col, tau_grad, dmin, dmax, slant, bool(view_propagation),
                         float(refine_min_px))
+    if cur != step:
+        for v in range(2):
+            K.eval_costs(I[v], O[v], lut, planes[v], costs[v], half, step, alpha, tau_col, tau_grad)
 
     d0 = np.empty((H, W), np.float64)
     d1 = np.empty((H, W), np.float64)
@@ -173,3 +212,27 @@ def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 3
 
 def _window_weight_sum(I0, lut, half, step, out):
     K.weight_sums(I0, lut, half, step, out)
+
+
+def _sgbm_seed(L: np.ndarray, R: np.ndarray, dmin: float, dmax: float):
+    """Initial disparities of both views from OpenCV SGBM (Hirschmüller 2008), NaN where invalid.
+
+    Replaces PMS's random initialisation where SGBM is valid, so fewer PatchMatch iterations reach
+    the same cost; invalid pixels keep their random plane.
+    """
+    import cv2
+
+    d0 = int(np.floor(dmin))
+    n = int(np.ceil((dmax - d0 + 1) / 16.0)) * 16
+    bs = 5
+    sg = cv2.StereoSGBM.create(minDisparity=d0, numDisparities=n, blockSize=bs, P1=8 * 3 * bs * bs,
+                               P2=32 * 3 * bs * bs, disp12MaxDiff=1, uniquenessRatio=10, speckleWindowSize=100,
+                               speckleRange=2, preFilterCap=63, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    l8 = np.clip(L, 0, 255).astype(np.uint8)
+    r8 = np.clip(R, 0, 255).astype(np.uint8)
+    out = []
+    for a, b in ((l8, r8), (r8[:, ::-1].copy(), l8[:, ::-1].copy())):
+        d = sg.compute(a, b).astype(np.float64) / 16.0
+        d[(d < dmin) | (d > dmax)] = np.nan
+        out.append(d)
+    return out[0], out[1]
