@@ -70,6 +70,8 @@ def test_cylinder_json_from_ply(tmp_path, capsys):
     assert par["n_sections"]["value"] == 6
     assert par["STRt_MZLI"]["value"] < 1e-6
     assert par["section_00_diameter"]["value"] == pytest.approx(24.0, abs=1e-9)
+    assert par["RONt_MZCI_sections_mean"]["value"] == pytest.approx(5.0, abs=1e-6)
+    assert par["RONt_MZCI_sections_std"]["value"] < 1e-6 and par["diameter_std"]["unit"] == "um"
 
 
 def test_open_arc_reports_ls_and_says_why_the_others_are_missing(tmp_path, capsys):

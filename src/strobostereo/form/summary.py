@@ -53,7 +53,15 @@ def cylinder_parameters(result: dict) -> dict[str, dict]:
     out["STRt_MZLI"] = _p(result["STRt_MZLI_um"], "um")
     out["diameter_variation"] = _p(result["diameter_variation_um"], "um")
     if secs:
-        out["diameter_mean"] = _p(np.mean([s.diameter_mm for s in secs]), "mm")
+        dia = np.array([s.diameter_mm for s in secs])
+        out["diameter_mean"] = _p(dia.mean(), "mm")
+        out["diameter_std"] = _p(1e3 * dia.std(ddof=1) if len(dia) > 1 else 0.0, "um")
+        # per-layer roundness as mean ± sample std, the way seed Table 4.2 reports it
+        for ref in ("LSCI", "MZCI"):
+            v = np.array([getattr(s, f"RONt_{ref}_um") for s in secs if getattr(s, f"RONt_{ref}_um") is not None])
+            if v.size:
+                out[f"RONt_{ref}_sections_mean"] = _p(v.mean(), "um")
+                out[f"RONt_{ref}_sections_std"] = _p(v.std(ddof=1) if v.size > 1 else 0.0, "um")
     out["n_sections"] = _p(len(secs), "1")
     for k, s in enumerate(secs):
         out[f"section_{k:02d}_axial"] = _p(s.axial_mm, "mm")
