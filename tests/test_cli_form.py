@@ -115,3 +115,14 @@ def test_json_stdout_is_clean_in_a_subprocess(tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["parameters"]["RONt_LSCI"]["value"] == pytest.approx(8.0, abs=1e-6)
+
+
+def test_cylinder_upr(tmp_path, capsys):
+    pts = cylinder_points(n_sec=3, n_pt=720)
+    p = write_points_csv(tmp_path / "cyl.csv", pts)
+    assert main(["form", str(p), "--feature", "cylinder", "--upr", "50", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    h3 = np.exp(-np.pi * (np.sqrt(np.log(2) / np.pi) * 3 / 50) ** 2)
+    assert out["upr"] == 50
+    assert out["parameters"]["CYLt_MZCY"]["value"] == pytest.approx(5.0 * h3, abs=1e-6)
+    assert out["certified"]["MZCY"] is True

@@ -53,12 +53,15 @@ def form(
             pts = pts[:, :2]
         if upr is not None:
             pts = upr_filter(pts, upr, what=what)
+        from strobostereo.form import fit_lsci
+
         results = {}
+        ls = fit_lsci(pts, what)
         with progress() as p:
             task = p.add_task("reference circles", total=len(CREFS))
             for ref in CREFS:
                 try:
-                    results[ref] = reference_circle(pts, ref, what)
+                    results[ref] = reference_circle(pts, ref, what, _ls=ls)
                 except InputError as e:
                     if ref == "LSCI":
                         raise

@@ -180,7 +180,7 @@ def certify(xy, centre, reference, outer, inner, tol_rad: float = 1e-9) -> bool:
     return len(idx) >= 2 and _max_gap(ang[idx]) <= np.pi + tol_rad
 
 
-def reference_circle(xy, reference: str = "MZCI", what: str = "points") -> ReferenceCircle:
+def reference_circle(xy, reference: str = "MZCI", what: str = "points", _ls=None) -> ReferenceCircle:
     """Fit one ISO 12181-1 reference circle and evaluate RONt, RONp, RONv, RONq about it.
 
     Parameters
@@ -200,7 +200,7 @@ def reference_circle(xy, reference: str = "MZCI", what: str = "points") -> Refer
     if reference not in REFERENCES:
         raise InputError("reference", f"must be one of {', '.join(REFERENCES)}, got {reference!r}")
     xy = check_points_2d(xy, what, _MIN_POINTS[reference])
-    c_ls, r_ls = fit_lsci(xy, what)
+    c_ls, r_ls = fit_lsci(xy, what) if _ls is None else _ls  # _ls: the LSCI, when already known
     outer = inner = np.zeros(0, int)
     certified = None
     if reference == "LSCI":
@@ -256,7 +256,8 @@ def roundness(xy, references=REFERENCES, upr: float | None = None, what: str = "
     xy = check_points_2d(xy, what, 3)
     if upr is not None:
         xy = upr_filter(xy, upr, what=what)
-    return {ref: reference_circle(xy, ref, what) for ref in references}
+    ls = fit_lsci(xy, what)
+    return {ref: reference_circle(xy, ref, what, _ls=ls) for ref in references}
 
 
 # --- ISO 12181-2 filtering -------------------------------------------------------------------

@@ -66,8 +66,9 @@ class Section:
 
 
 def check_points_3d(xyz, what: str = "points", min_points: int = 5) -> np.ndarray:
-    """Validate an (N, 3) point set in mm; raise :class:`InputError` naming ``what``."""
-    a = np.asarray(xyz, dtype=float)
+    """Validate an (N, 3) point set in mm (an array or a :class:`~strobostereo.core.PointCloud`);
+    raise :class:`InputError` naming ``what``."""
+    a = np.asarray(getattr(xyz, "xyz_mm", xyz), dtype=float)
     if a.ndim != 2 or a.shape[1] != 3:
         raise InputError(what, f"expected N×3 coordinates (x_mm, y_mm, z_mm), got shape {a.shape}")
     if not np.all(np.isfinite(a)):

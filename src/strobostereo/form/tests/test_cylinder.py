@@ -143,3 +143,10 @@ def test_minimax_cylinders_are_local_optima_on_a_noisy_part():
         for step in (1e-5, 1e-7):
             for _ in range(100):
                 assert f(fun(a + step * rng.standard_normal(4) * [1, 1, 0.05, 0.05])[0]) >= f0 - 1e-13
+
+
+def test_accepts_a_point_cloud():
+    from strobostereo.core import PointCloud
+
+    xyz, *_ = make_cylinder(n_sec=3, n_pt=30)
+    assert reference_cylinder(PointCloud(xyz), "LSCY").CYLt_um == pytest.approx(5.0, abs=1e-6)
