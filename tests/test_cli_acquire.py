@@ -150,3 +150,21 @@ def test_cli_subprocess_exit_code_and_clean_stdout(tmp_path, rig_toml):
     r = subprocess.run([sys.executable, "-m", "strobostereo.cli.main", "acquire", "--rig", "sim", "-o",
                         str(tmp_path / "q"), "--rpm", "0"], capture_output=True, text=True, env=env, timeout=60)
     assert r.returncode == 2 and r.stdout == "" and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_phase_locked_averaging_acquisition(tmp_path, capsys):
+    p = tmp_path / "rig.toml"
+    p.write_text(SMALL + '[plan]\nmode = "phase-locked"\nimages_per_rev = 3\naveraging = 2\n[spindle]\nrpm = 600\n')
+    run = tmp_path / "run"
+    assert main(["acquire", "--rig", str(p), "-o", str(run), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["complete"] and rep["recorded"] == 6
+    m = read_manifest(run)
+    assert m.plan["mode"] == "phase-locked"
+    res = check_run(run, SpeckleRenderer(48, 32, seed=0), max_count_error=1)
+    assert res["frames"] == 6
+    # frames of one angle share one encoder count (frozen part), in different revolutions
+    by_count = {}
+    for f in m.frames:
+        by_count.setdefault(f.encoder_count, set()).add(f.model_dump()["revolution"])
+    assert len(by_count) == 3 and all(len(r) == 2 for r in by_count.values())

@@ -80,6 +80,10 @@ class RunWriter:
             raise InputError(str(root), "already holds a run (manifest.json); choose another folder or resume it")
         (root / "left").mkdir(parents=True, exist_ok=True)
         (root / "right").mkdir(parents=True, exist_ok=True)
+        if overwrite and (root / RECORDS).is_dir():
+            # stale records of the run being replaced must never be "recovered" into the new one
+            for p in list((root / RECORDS).glob("*.json")) + list((root / RECORDS).glob("discarded/*.json")):
+                p.unlink()
         m = Manifest(rig=rig or {}, calibration=calibration, plan=plan or {}, **extra)
         w = cls(root, m)
         w.flush()

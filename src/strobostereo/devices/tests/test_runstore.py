@@ -95,3 +95,12 @@ def test_open_refuses_non_run(tmp_path):
 
     with pytest.raises(InputError, match="not a run folder"):
         RunWriter.open(tmp_path)
+
+
+def test_overwrite_clears_stale_records(tmp_path, monkeypatch):
+    w = RunWriter.create(tmp_path / "r", plan={})
+    monkeypatch.setattr(RunWriter, "flush", lambda self, indent=None: None)
+    w.add(pair(9))  # record + images on disk, not in the manifest
+    monkeypatch.undo()
+    RunWriter.create(tmp_path / "r", plan={}, overwrite=True)
+    assert RunWriter.open(tmp_path / "r").manifest.frames == []
