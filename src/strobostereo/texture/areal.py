@@ -52,25 +52,33 @@ _WORKERS = max(1, os.cpu_count() or 1)
 # --- preparation -----------------------------------------------------------------------------------
 
 @njit(cache=True)
-def _plane_sums(z):
+def _plane_sums(z, with_plane):
     h, w = z.shape
-    s = np.zeros(9)  # n, Σx, Σy, Σxx, Σxy, Σyy, Σz, Σxz, Σyz (x = column, y = row index)
+    part = np.zeros((h, 9))  # per row: n, Σx, Σy, Σxx, Σxy, Σyy, Σz, Σxz, Σyz (x = column, y = row)
     for i in range(h):
+        y = i - 0.5 * h
+        n = sx = sxx = sz = sxz = 0.0
         for j in range(w):
             v = z[i, j]
             if np.isfinite(v):
-                x = j - 0.5 * w
-                y = i - 0.5 * h
-                s[0] += 1.0
-                s[1] += x
-                s[2] += y
-                s[3] += x * x
-                s[4] += x * y
-                s[5] += y * y
-                s[6] += v
-                s[7] += x * v
-                s[8] += y * v
-    return s
+                n += 1.0
+                sz += v
+                if with_plane:
+                    x = j - 0.5 * w
+                    sx += x
+                    sxx += x * x
+                    sxz += x * v
+        part[i, 0] = n
+        part[i, 6] = sz
+        if with_plane:
+            part[i, 1] = sx
+            part[i, 2] = y * n
+            part[i, 3] = sxx
+            part[i, 4] = y * sx
+            part[i, 5] = y * y * n
+            part[i, 7] = sxz
+            part[i, 8] = y * sz
+    return part.sum(axis=0)
 
 
 @njit(cache=True)
@@ -82,6 +90,17 @@ def _subtract_plane(z, c0, cx, cy, out):
             out[i, j] = z[i, j] - (c0 + cx * (j - 0.5 * w) + cy * y)
 
 
+def _masked(hmap: HeightMap, mask=None) -> np.ndarray:
+    z = np.asarray(hmap.height_um, dtype=np.float64)
+    m = hmap.mask if mask is None else mask
+    if m is not None:
+        m = np.asarray(m, dtype=bool)
+        if m.shape != z.shape:
+            raise InputError("mask", f"shape {m.shape} differs from the height map {z.shape}")
+        z = np.where(m, z, np.nan)
+    return np.ascontiguousarray(z)
+
+
 def prepare(hmap: HeightMap, level: str = "plane", mask=None) -> np.ndarray:
     """Heights (µm) referred to the reference surface, NaN at invalid points.
 
@@ -90,14 +109,8 @@ def prepare(hmap: HeightMap, level: str = "plane", mask=None) -> np.ndarray:
     """
     if level not in LEVELS:
         raise InputError("level", f"must be one of {LEVELS}, got {level!r}")
-    z = np.asarray(hmap.height_um, dtype=np.float64)
-    m = hmap.mask if mask is None else mask
-    if m is not None:
-        m = np.asarray(m, dtype=bool)
-        if m.shape != z.shape:
-            raise InputError("mask", f"shape {m.shape} differs from the height map {z.shape}")
-        z = np.where(m, z, np.nan)
-    s = _plane_sums(z)
+    z = _masked(hmap, mask)
+    s = _plane_sums(z, level == "plane")
     n = s[0]
     if n == 0:
         raise InputError("height map", "has no valid point (all NaN or masked); nothing to evaluate")
@@ -119,30 +132,35 @@ def prepare(hmap: HeightMap, level: str = "plane", mask=None) -> np.ndarray:
 
 # --- height parameters (§4.1) ----------------------------------------------------------------------
 
-@njit(cache=True)
+# reassociation lets LLVM vectorise the reductions; no 'nnan'/'ninf', so the NaN tests stay valid
+_FM = {"reassoc", "contract", "arcp", "nsz"}
+
+
+@njit(cache=True, fastmath=_FM)
 def _moments(z):
-    n = 0
+    f = z.ravel()
+    n = 0.0
     s1 = 0.0
-    for v in z.flat:
-        if np.isfinite(v):
-            n += 1
-            s1 += v
+    for k in range(f.size):
+        v = f[k]
+        ok = v == v and abs(v) < np.inf
+        n += 1.0 if ok else 0.0
+        s1 += v if ok else 0.0
     mu = s1 / n
     sa = s2 = s3 = s4 = 0.0
     mx = -np.inf
     mn = np.inf
-    for v in z.flat:
-        if np.isfinite(v):
-            d = v - mu
-            dd = d * d
-            sa += abs(d)
-            s2 += dd
-            s3 += dd * d
-            s4 += dd * dd
-            if d > mx:
-                mx = d
-            if d < mn:
-                mn = d
+    for k in range(f.size):
+        v = f[k]
+        ok = v == v and abs(v) < np.inf
+        d = v - mu if ok else 0.0
+        dd = d * d
+        sa += abs(d)
+        s2 += dd
+        s3 += dd * d
+        s4 += dd * dd
+        mx = max(mx, d if ok else -np.inf)
+        mn = min(mn, d if ok else np.inf)
     return n, sa / n, s2 / n, s3 / n, s4 / n, mx, mn
 
 
@@ -223,29 +241,40 @@ def sdr(z_ref, dx_um: float, dy_um: float) -> float:
 
 # --- spatial parameters (§4.2) ---------------------------------------------------------------------
 
-def autocorrelation(z_ref: np.ndarray) -> np.ndarray:
-    """Unbiased linear ACF, lags −(n−1)..(n−1) on each axis, origin at the centre, NaN-aware."""
+def autocorrelation(z_ref: np.ndarray, max_lag: int | None = None) -> np.ndarray:
+    """Unbiased linear ACF for lags −L..L on each axis (origin at the centre), NaN-aware.
+
+    ``ACF(τ) = Σ z(r)·z(r+τ) / (number of valid pairs at τ)``, computed by FFT with zero padding
+    to ``n + L`` (enough for exact linear correlation up to lag L, no wrap-around). ``max_lag``
+    L defaults to ``n − 1`` (all lags), capped per axis.
+    """
     valid = np.isfinite(z_ref)
     h, w = z_ref.shape
-    zf = np.where(valid, z_ref, 0.0)
-    shape = (sfft.next_fast_len(2 * h - 1, real=True), sfft.next_fast_len(2 * w - 1, real=True))
-    F = sfft.rfft2(zf, s=shape, workers=_WORKERS)
-    acf = sfft.irfft2(F * np.conj(F), s=shape, workers=_WORKERS)
-    del F
+    Ly = h - 1 if max_lag is None else min(int(max_lag), h - 1)
+    Lx = w - 1 if max_lag is None else min(int(max_lag), w - 1)
+    # float32 FFTs: ACF values are compared with a 0.2 threshold, 1e-6 relative is ample
+    zf = np.where(valid, z_ref, 0.0).astype(np.float32)
+    shape = (sfft.next_fast_len(h + Ly, real=True), sfft.next_fast_len(w + Lx, real=True))
+
+    def corr(a):
+        F = sfft.rfft2(a, s=shape, workers=_WORKERS)
+        F *= np.conj(F)
+        c = sfft.irfft2(F, s=shape, workers=_WORKERS)
+        del F
+        rows = np.r_[np.arange(shape[0] - Ly, shape[0]), np.arange(0, Ly + 1)]  # lags −Ly..Ly
+        cols = np.r_[np.arange(shape[1] - Lx, shape[1]), np.arange(0, Lx + 1)]
+        return c[np.ix_(rows, cols)].astype(np.float64)
+
+    acf = corr(zf)
     if valid.all():
-        ly = h - np.abs(np.arange(-(h - 1), h))
-        lx = w - np.abs(np.arange(-(w - 1), w))
-        acf = np.roll(np.roll(acf, h - 1, axis=0), w - 1, axis=1)[: 2 * h - 1, : 2 * w - 1]
+        ly = h - np.abs(np.arange(-Ly, Ly + 1))
+        lx = w - np.abs(np.arange(-Lx, Lx + 1))
         acf /= ly[:, None]
         acf /= lx[None, :]
         return acf
-    M = sfft.rfft2(valid.astype(np.float64), s=shape, workers=_WORKERS)
-    cnt = sfft.irfft2(M * np.conj(M), s=shape, workers=_WORKERS)
-    acf = np.roll(np.roll(acf, h - 1, axis=0), w - 1, axis=1)[: 2 * h - 1, : 2 * w - 1]
-    cnt = np.roll(np.roll(cnt, h - 1, axis=0), w - 1, axis=1)[: 2 * h - 1, : 2 * w - 1]
+    cnt = np.rint(corr(valid.astype(np.float32)))
     with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.where(cnt > 0.5, acf / np.maximum(cnt, 1.0), np.nan)
-    return out
+        return np.where(cnt > 0.5, acf / np.maximum(cnt, 1.0), np.nan)
 
 
 def decay_lengths(acf: np.ndarray, dx_mm: float, dy_mm: float, s: float = 0.2):
@@ -255,7 +284,7 @@ def decay_lengths(acf: np.ndarray, dx_mm: float, dy_mm: float, s: float = 0.2):
     inside = np.nan_to_num(acf, nan=-np.inf) > thr
     labels, _ = ndimage.label(inside)
     region = labels == labels[cy, cx]
-    touches = region[0].any() or region[-1].any() or region[:, 0].any() or region[:, -1].any()
+    touches = bool(region[0].any() or region[-1].any() or region[:, 0].any() or region[:, -1].any())
     # boundary pairs (inside → outside neighbour) along the 4 axes; linear crossing between them
     d_all = []
     for ax, sh in ((0, 1), (0, -1), (1, 1), (1, -1)):
@@ -270,7 +299,8 @@ def decay_lengths(acf: np.ndarray, dx_mm: float, dy_mm: float, s: float = 0.2):
             continue
         i2, j2 = (ii + sh, jj) if ax == 0 else (ii, jj + sh)
         a_in, a_out = acf[ii, jj], acf[i2, j2]
-        t = np.clip((a_in - thr) / (a_in - a_out), 0.0, 1.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = np.clip((a_in - thr) / (a_in - a_out), 0.0, 1.0)
         t = np.where(np.isfinite(t), t, 0.0)
         yy = (ii - cy + t * (i2 - ii)) * dy_mm
         xx = (jj - cx + t * (j2 - jj)) * dx_mm
@@ -282,28 +312,56 @@ def decay_lengths(acf: np.ndarray, dx_mm: float, dy_mm: float, s: float = 0.2):
 
 
 def sal_str(z_ref, dx_mm: float, dy_mm: float, s: float = 0.2) -> tuple[float, float]:
-    """(Sal in mm, Str) from the ACF, ISO 25178-2 §4.2.1–4.2.2, threshold s (ISO 25178-3: 0.2)."""
-    acf = autocorrelation(z_ref)
-    short, long_, ok = decay_lengths(acf, dx_mm, dy_mm, s)
-    return short, (short / long_ if ok and long_ > 0 else math.nan)
+    """(Sal in mm, Str) from the ACF, ISO 25178-2 §4.2.1–4.2.2, threshold s (ISO 25178-3: 0.2).
+
+    The ACF is first computed for lags up to n/8 (at least 128); while the decay region reaches
+    the edge of that lag window, the window is enlarged (×4) up to the full field. Str is NaN when
+    the region reaches the edge of the full field (no decay in some direction).
+    """
+    h, w = z_ref.shape
+    full = max(h, w) - 1
+    L = min(full, max(128, max(h, w) // 8))
+    while True:
+        acf = autocorrelation(z_ref, max_lag=L)
+        short, long_, inside = decay_lengths(acf, dx_mm, dy_mm, s)
+        at_full = acf.shape[0] >= 2 * h - 1 and acf.shape[1] >= 2 * w - 1
+        if inside or at_full:
+            break
+        L = min(full, 4 * L)
+    return short, (short / long_ if inside and long_ > 0 else math.nan)
+
+
+@njit(cache=True)
+def _angular_bins(F, fy, fx, w_full, step_deg, nb, power):
+    # accumulate |F|² (or |F|) of the half-plane rfft2 into angle bins; columns 1..⌈w/2⌉−1 stand
+    # for both ±f, which have the same angle mod 180°, so they count twice
+    spec = np.zeros(nb)
+    h, wc = F.shape
+    half = (w_full + 1) // 2
+    for i in range(h):
+        for j in range(wc):
+            if i == 0 and j == 0:
+                continue  # DC (the mean)
+            a = F[i, j].real * F[i, j].real + F[i, j].imag * F[i, j].imag
+            if not power:
+                a = math.sqrt(a)
+            if 1 <= j < half:
+                a *= 2.0
+            th = math.degrees(math.atan2(-fy[i], fx[j])) % 180.0  # y up the map
+            k = int(th / step_deg)
+            if k >= nb:
+                k = nb - 1
+            spec[k] += a
+    return spec
 
 
 def angular_spectrum(z_ref, dx_mm: float, dy_mm: float, step_deg: float = 0.5, power: bool = True):
     """(angles_deg, spectrum): FFT power (or amplitude) accumulated in angular bins (§3.2.15)."""
-    z = np.where(np.isfinite(z_ref), z_ref, 0.0)  # referred heights: missing points at the mean
+    z = np.where(np.isfinite(z_ref), z_ref, 0.0).astype(np.float32)  # missing points at the mean
     h, w = z.shape
     F = sfft.rfft2(z, workers=_WORKERS)
-    a = np.abs(F)
-    del F
-    wt = a * a if power else a
-    wt[:, 1 : (w + 1) // 2] *= 2.0  # half plane: columns 1..⌈w/2⌉−1 stand for ±f (same angle mod 180)
-    fy = sfft.fftfreq(h, d=dy_mm)
-    fx = sfft.rfftfreq(w, d=dx_mm)
-    theta = np.mod(np.degrees(np.arctan2(-fy[:, None], fx[None, :])), 180.0)  # y up the map
     nb = int(round(180.0 / step_deg))
-    idx = np.minimum((theta / step_deg).astype(np.int64), nb - 1)
-    wt[0, 0] = 0.0
-    spec = np.bincount(idx.ravel(), weights=wt.ravel(), minlength=nb)
+    spec = _angular_bins(F, sfft.fftfreq(h, d=dy_mm), sfft.rfftfreq(w, d=dx_mm), w, step_deg, nb, power)
     return np.arange(nb) * step_deg, spec
 
 
@@ -315,13 +373,28 @@ def std(z_ref, dx_mm: float, dy_mm: float, step_deg: float = 0.5) -> float:
 
 # --- functional parameters (§4.4) ------------------------------------------------------------------
 
-def material_parameters(z_ref, smr_c_um: float = 0.0, sdc_pct=(2.5, 50.0)) -> dict:
-    """Smr(c), Sdc(p, q), Sk, Spk, Svk, Smr1, Smr2 from the areal material ratio curve."""
+def material_parameters(z_ref, smr_c_um: float = 0.0, sdc_pct=(2.5, 50.0), names=None) -> dict:
+    """Smr(c), Sdc(p, q), Sk, Spk, Svk, Smr1, Smr2 from the areal material ratio curve.
+
+    Only what ``names`` asks for is computed (Smr(c) alone is one O(n) count, no curve).
+    """
+    from strobostereo.texture.material import _count_ge
+
+    want = set(names or ("Smr", "Sdc", "Sk", "Spk", "Svk", "Smr1", "Smr2"))
     v = z_ref[np.isfinite(z_ref)]
-    mc = MaterialCurve(v)
-    core = mc.core()
-    return {"Smr": float(mc.ratio(smr_c_um)), "Sdc": mc.section_height_difference(*sdc_pct), "Sk": core["Rk"],
-            "Spk": core["Rpk"], "Svk": core["Rvk"], "Smr1": core["Mr1"], "Smr2": core["Mr2"]}
+    if v.size < 2:
+        raise InputError("height map", "has fewer than 2 valid points for the material ratio curve")
+    out = {}
+    if "Smr" in want:
+        out["Smr"] = 100.0 * _count_ge(v, float(smr_c_um)) / v.size
+    if want - {"Smr"}:
+        mc = MaterialCurve(v)
+        if "Sdc" in want:
+            out["Sdc"] = mc.section_height_difference(*sdc_pct)
+        if want & {"Sk", "Spk", "Svk", "Smr1", "Smr2"}:
+            core = mc.core()
+            out.update(Sk=core["Rk"], Spk=core["Rpk"], Svk=core["Rvk"], Smr1=core["Mr1"], Smr2=core["Mr2"])
+    return out
 
 
 # --- public entry points ---------------------------------------------------------------------------
@@ -357,8 +430,15 @@ def areal_parameters(hmap: HeightMap, names=None, level: str = "plane", mask=Non
     bad = [n for n in want if n not in UNITS]
     if bad:
         raise InputError("parameter", f"unknown areal parameter(s) {bad}; known: {list(UNITS)}")
-    z = prepare(hmap, level=level, mask=mask)
     out: dict = {}
+    if level == "mean" and all(n in HEIGHT for n in want):
+        # the moment kernel centres on the mean itself: no referred copy of the map is needed
+        z = _masked(hmap, mask)
+        if not np.isfinite(z).any():
+            raise InputError("height map", "has no valid point (all NaN or masked); nothing to evaluate")
+        out.update(height_parameters(z))
+        return {n: out[n] for n in want}
+    z = prepare(hmap, level=level, mask=mask)
     if any(n in HEIGHT for n in want):
         out.update(height_parameters(z))
     dx_um, dy_um = hmap.dx_mm * 1e3, hmap.dy_mm * 1e3
@@ -371,5 +451,5 @@ def areal_parameters(hmap: HeightMap, names=None, level: str = "plane", mask=Non
     if "Std" in want:
         out["Std"] = std(z, hmap.dx_mm, hmap.dy_mm)
     if any(n in ("Smr", "Sdc", "Sk", "Spk", "Svk", "Smr1", "Smr2") for n in want):
-        out.update(material_parameters(z, smr_c_um, sdc_pct))
+        out.update(material_parameters(z, smr_c_um, sdc_pct, names=want))
     return {n: out[n] for n in want}

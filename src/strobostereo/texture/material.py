@@ -6,11 +6,63 @@ Sk, Spk, Svk, Smr1, Smr2).
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from strobostereo.core.errors import InputError
 
 #: Step of the material-ratio grid (%) on which the 40 % secant of ISO 13565-2 §4.3 is searched.
 MR_STEP_PCT = 0.01
+#: Up to this many points the curve is exact (one sort). Above it, the inverse curve comes from a
+#: 2**20-bin cumulative histogram with linear interpolation inside a bin (O(n) instead of
+#: O(n log n)): its height error is below one bin width, range·2**-20 (≈ 1e-6 of the range). Ratios
+#: (Smr(c), Mr1, Mr2) and the peak/valley areas (Spk, Svk) are always exact sums over the points.
+EXACT_LIMIT = 1 << 22
+HIST_BINS = 1 << 20
+
+
+@njit(cache=True)
+def _hist_counts(z, lo, scale, nb):
+    cnt = np.zeros(nb, np.int64)
+    for v in z:
+        k = int((v - lo) * scale)
+        if k >= nb:
+            k = nb - 1
+        elif k < 0:
+            k = 0
+        cnt[k] += 1
+    return cnt
+
+
+def _histogram_curve(z):
+    lo, hi = float(z.min()), float(z.max())
+    if hi <= lo:
+        return np.array([hi, lo]), np.array([0.0, float(z.size)])
+    nb = HIST_BINS
+    cnt = _hist_counts(z, lo, nb / (hi - lo), nb)
+    edges = hi - (hi - lo) * np.arange(nb + 1) / nb  # descending bin edges
+    cum = np.concatenate([[0.0], np.cumsum(cnt[::-1]).astype(float)])  # points above each edge
+    return edges, cum
+
+
+@njit(cache=True)
+def _count_ge(z, c):
+    k = 0
+    for v in z:
+        if v >= c:
+            k += 1
+    return k
+
+
+@njit(cache=True)
+def _excess(z, upper, lower):
+    a = 0.0
+    b = 0.0
+    for v in z:
+        if v > upper:
+            a += v - upper
+        elif v < lower:
+            b += lower - v
+    return a, b
 
 
 class MaterialCurve:
@@ -21,24 +73,37 @@ class MaterialCurve:
     ``height(100)`` the deepest valley.
     """
 
-    def __init__(self, heights_um):
+    def __init__(self, heights_um, exact_limit: int = EXACT_LIMIT):
         z = np.asarray(heights_um, dtype=float).ravel()
         z = z[np.isfinite(z)]
         if z.size < 2:
             raise InputError("heights", "need at least 2 valid points for a material ratio curve")
-        self.z_desc = -np.sort(-z)  # one sort, reused by every parameter
         self.n = z.size
+        self.z = z
+        if z.size <= exact_limit:
+            self.z_desc = np.sort(z)[::-1]  # one sort, reused by every parameter
+            self._hist = None
+        else:
+            self.z_desc = None
+            self._hist = _histogram_curve(z)
 
     def height(self, mr_pct):
         """Height (µm) at material ratio ``mr_pct`` (%), ISO 21920-2 inverse material ratio."""
         pos = np.asarray(mr_pct, dtype=float) / 100.0 * (self.n - 1)
-        return np.interp(pos, np.arange(self.n), self.z_desc)
+        if self._hist is None:
+            return np.interp(pos, np.arange(self.n), self.z_desc)
+        edges, cum = self._hist  # cum[k] = number of points >= edges[k] (edges descending)
+        # rank r (0 = highest point) lies in the bin whose cumulative count first exceeds r;
+        # inside a bin the heights are taken as uniformly spread (linear CDF)
+        return np.interp(pos + 0.5, cum, edges)
 
     def ratio(self, c_um):
-        """Material ratio (%) at height ``c_um``: the share of points at or above ``c_um``."""
-        # z_desc is descending; count points >= c (ISO 21920-2 Rmr(c), ISO 25178-2 Smr(c))
-        k = np.searchsorted(-self.z_desc, -np.asarray(c_um, dtype=float), side="right")
-        return 100.0 * k / self.n
+        """Material ratio (%) at height ``c_um``: the share of points at or above ``c_um`` (exact)."""
+        c = np.asarray(c_um, dtype=float)
+        if self.z_desc is not None:
+            k = np.searchsorted(-self.z_desc, -c, side="right")
+            return 100.0 * k / self.n
+        return 100.0 * _count_ge(self.z, float(c)) / self.n
 
     def core(self):
         """ISO 13565-2 §4.3–4.5: equivalent straight line over the least-steep 40 % region, core parameters.
@@ -60,10 +125,9 @@ class MaterialCurve:
         mr1 = float(self.ratio(upper))
         mr2 = float(self.ratio(lower))
         # Areas of the peak and valley regions (µm·%), exact sums over the sorted points.
-        above = self.z_desc[self.z_desc > upper] - upper
-        below = lower - self.z_desc[self.z_desc < lower]
-        a1 = above.sum() * 100.0 / self.n
-        a2 = below.sum() * 100.0 / self.n
+        above, below = _excess(self.z, upper, lower)
+        a1 = above * 100.0 / self.n
+        a2 = below * 100.0 / self.n
         rpk = 2.0 * a1 / mr1 if mr1 > 0 else 0.0  # ISO 13565-2 §4.5: triangle of equal area
         rvk = 2.0 * a2 / (100.0 - mr2) if mr2 < 100 else 0.0
         return {"Rk": float(rk), "Rpk": float(rpk), "Rvk": float(rvk), "Mr1": mr1, "Mr2": mr2,

@@ -135,3 +135,17 @@ def test_real_scans_height_parameters(shared_data, name, level):
     v = areal_parameters(hm, names=list(SCANS[(name, level)]), level=level)
     for k, ref in SCANS[(name, level)].items():
         assert v[k] == pytest.approx(ref, abs=2e-6, rel=1e-6), k
+
+
+def test_histogram_material_curve_matches_exact_sort():
+    from strobostereo.texture.material import MaterialCurve
+
+    rng = np.random.default_rng(11)
+    v = np.concatenate([rng.normal(size=150_000), rng.exponential(2.0, 50_000) + 1.5])  # skewed, with peaks
+    exact = MaterialCurve(v).core()
+    hist = MaterialCurve(v, exact_limit=1000).core()  # force the O(n) histogram path
+    for k in ("Rk", "Rpk", "Rvk", "Mr1", "Mr2"):
+        assert hist[k] == pytest.approx(exact[k], rel=1e-5), k
+    a, b = MaterialCurve(v), MaterialCurve(v, exact_limit=1000)
+    assert b.ratio(0.3) == pytest.approx(a.ratio(0.3), abs=1e-12)
+    assert b.section_height_difference(2.5, 50) == pytest.approx(a.section_height_difference(2.5, 50), rel=1e-5)
