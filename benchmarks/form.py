@@ -2,8 +2,9 @@
 
 Peers, measured side by side in this run:
 * Time ratio < 1 means we are faster. Objectives are compared, not just RONt.
-* MCCI: ``trimesh.nsphere.minimum_nsphere`` (MIT, exact furthest-site Voronoi) and
-  ``cv2.minEnclosingCircle`` (Apache-2.0; float32 internally).
+* MCCI: ``trimesh.nsphere.minimum_nsphere`` (MIT, furthest-site Voronoi vertices),
+  ``miniball.get_bounding_ball`` (MIT, Welzl; optional, benchmark only: ``pip install miniball``)
+  and ``cv2.minEnclosingCircle`` (Apache-2.0; float32 internally).
 * MZCI, MICI, MZCY, MCCY, MICY: no open implementation exists; the peer is the brute-force
   formulation a user would write with scipy: Nelder–Mead on the exact non-linear objective,
   started from the LS fit (xatol 1e-12 mm, fatol 1e-15 mm).
@@ -128,6 +129,15 @@ def main():
             t_tm, (c_tm, r_tm) = best(lambda: trimesh.nsphere.minimum_nsphere(xy), args.repeat)
             d = np.hypot(*(xy - c_tm).T)
             rows.append((f"{kind} 3600 pts", "trimesh minimum_nsphere", t_us, ours_um(rc, kind), t_tm, objective_um(d, kind), rc.certified))
+            try:  # MIT, pure Python Welzl algorithm; optional: pip install miniball
+                import miniball
+
+                m = xy.mean(axis=0)
+                t_mb, (c_mb, _) = best(lambda: miniball.get_bounding_ball(xy - m, epsilon=1e-12), max(1, args.repeat // 2))
+                d = np.hypot(*(xy - m - c_mb).T)
+                rows.append((f"{kind} 3600 pts", "miniball 1.2 (Welzl)", t_us, ours_um(rc, kind), t_mb, objective_um(d, kind), rc.certified))
+            except ImportError:
+                print("(miniball not installed: that MCCI peer is skipped; pip install miniball)")
             f32 = xy.astype(np.float32)
             t_cv, (c_cv, r_cv) = best(lambda: cv2.minEnclosingCircle(f32), args.repeat)
             d = np.hypot(*(xy - np.array(c_cv)).T)
