@@ -14,7 +14,8 @@ from strobostereo.core.errors import InputError
 MR_STEP_PCT = 0.01
 #: Up to this many points the curve is exact (one sort). Above it, the inverse curve comes from a
 #: 2**20-bin cumulative histogram with linear interpolation inside a bin (O(n) instead of
-#: O(n log n)): its height error is below one bin width, range·2**-20 (≈ 1e-6 of the range). Ratios
+#: O(n log n)): it differs from the exact interpolated curve by less than one bin width
+#: (range·2**-20) or the local gap between neighbouring heights, whichever is larger. Ratios
 #: (Smr(c), Mr1, Mr2) and the peak/valley areas (Spk, Svk) are always exact sums over the points.
 EXACT_LIMIT = 1 << 22
 HIST_BINS = 1 << 20

@@ -141,7 +141,7 @@ def test_histogram_material_curve_matches_exact_sort():
     from strobostereo.texture.material import MaterialCurve
 
     rng = np.random.default_rng(11)
-    v = np.concatenate([rng.normal(size=150_000), rng.exponential(2.0, 50_000) + 1.5])  # skewed, with peaks
+    v = np.concatenate([rng.normal(size=2_000_000), rng.exponential(2.0, 500_000) + 1.5])  # skewed, with peaks
     exact = MaterialCurve(v).core()
     hist = MaterialCurve(v, exact_limit=1000).core()  # force the O(n) histogram path
     for k in ("Rk", "Rpk", "Rvk", "Mr1", "Mr2"):
