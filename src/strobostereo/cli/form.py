@@ -23,6 +23,8 @@ def _fmt(v: float, unit: str) -> str:
     if unit in ("um", "mm"):
         nd = 4 if unit == "um" else 7
         return f"{round(v, nd) + 0.0:.{nd}f}"  # + 0.0: no "-0.0000"
+    if unit == "um/mm":
+        return f"{round(v, 6) + 0.0:.6f}"
     return f"{v:.9g}"
 
 
@@ -89,7 +91,7 @@ def form(
     t.add_column("value", justify="right")
     t.add_column("unit")
     for k, v in params.items():
-        t.add_row(k, _fmt(v["value"], v["unit"]), "µm" if v["unit"] == "um" else v["unit"])
+        t.add_row(k, _fmt(v["value"], v["unit"]), v["unit"].replace("um", "µm"))
     console.print(t)
     for k, c in extra.get("certified", {}).items():
         console.print(f"{k}: optimality condition {'verified' if c else 'NOT verified'}")

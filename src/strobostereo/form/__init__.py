@@ -5,7 +5,8 @@
 * Cylindricity, ISO 12180-1/-2: :func:`reference_cylinder`, :func:`cylindricity` (LSCY, MZCY,
   MCCY, MICY; CYLt, CYLp, CYLv, CYLq), per-section diameters and roundness, diameter variation.
 * Straightness of the derived median line, ISO 12180-1 §3.5 / ISO 12780-1:
-  :func:`median_line_straightness`.
+  :func:`median_line_straightness`; of a 2-D profile line (LSLI, MZLI; STRt, STRp, STRv, STRq):
+  :func:`straightness`, :func:`reference_line`.
 
 Points in mm, deviations in µm. The minimax references are exact (SLP + active-set polish, see
 :mod:`strobostereo.form._zone`), not limaçon approximations.
@@ -36,6 +37,7 @@ from strobostereo.form.cylinder import (
     sections,
     split_sections,
 )
+from strobostereo.form.straightness import ReferenceLine, reference_line, straightness
 from strobostereo.form.summary import circle_parameters, cylinder_parameters
 
 __all__ = [
@@ -43,5 +45,5 @@ __all__ = [
     "certify", "check_points_2d", "check_points_3d", "circle_parameters", "cylinder_parameters",
     "cylindricity", "filter_closed_profile", "fit_lscy", "fit_lsci", "gaussian_upr_transmission",
     "kasa_circle", "median_line_straightness", "reference_circle", "reference_cylinder", "roundness",
-    "sections", "split_sections", "upr_filter",
+    "sections", "split_sections", "upr_filter", "ReferenceLine", "reference_line", "straightness",
 ]

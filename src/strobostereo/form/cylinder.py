@@ -335,7 +335,9 @@ def cylindricity(xyz, references=REFERENCES, upr: float | None = None, groups=No
     Returns
     -------
     dict with keys ``"references"`` (name → :class:`ReferenceCylinder`), ``"sections"``
-    (list of :class:`Section`), ``"diameter_variation_um"``, ``"STRt_LSLI_um"``, ``"STRt_MZLI_um"``.
+    (list of :class:`Section`), ``"diameter_variation_um"``, ``"taper_um_per_mm"`` (least-squares
+    slope of the section diameters along the axis; with ≥ 2 sections), ``"STRt_LSLI_um"``,
+    ``"STRt_MZLI_um"``.
     """
     xyz = check_points_3d(xyz, what, 5)
     P, D, _ = fit_lscy(xyz, what)
@@ -358,5 +360,8 @@ def cylindricity(xyz, references=REFERENCES, upr: float | None = None, groups=No
     diam = np.array([s.diameter_mm for s in secs])
     out = {"references": refs, "sections": secs,
            "diameter_variation_um": float(1e3 * np.ptp(diam)) if len(diam) else 0.0}
+    if len(secs) >= 2:  # taper: LS slope of the section diameters along the axis, µm per mm
+        ax = np.array([s.axial_mm for s in secs])
+        out["taper_um_per_mm"] = float(1e3 * np.polyfit(ax, diam, 1)[0]) if np.ptp(ax) > 0 else 0.0
     out.update(median_line_straightness([s.centre_mm for s in secs]))
     return out

@@ -52,6 +52,8 @@ def cylinder_parameters(result: dict) -> dict[str, dict]:
     out["STRt_LSLI"] = _p(result["STRt_LSLI_um"], "um")
     out["STRt_MZLI"] = _p(result["STRt_MZLI_um"], "um")
     out["diameter_variation"] = _p(result["diameter_variation_um"], "um")
+    if "taper_um_per_mm" in result:
+        out["taper"] = _p(result["taper_um_per_mm"], "um/mm")
     if secs:
         dia = np.array([s.diameter_mm for s in secs])
         out["diameter_mean"] = _p(dia.mean(), "mm")

@@ -59,6 +59,7 @@ def test_taper_gives_diameter_variation_and_cylt():
     xyz, *_ = make_cylinder(A=0.0, taper=g, half=half)
     res = cylindricity(xyz, references=("LSCY", "MZCY"))
     assert res["diameter_variation_um"] == pytest.approx(2e3 * 2 * g * half, abs=1e-6)
+    assert res["taper_um_per_mm"] == pytest.approx(2e3 * g, abs=1e-9)
     assert res["references"]["LSCY"].CYLt_um == pytest.approx(2e3 * g * half, abs=1e-6)
     assert res["references"]["MZCY"].CYLt_um <= res["references"]["LSCY"].CYLt_um + 1e-9
     assert res["STRt_LSLI_um"] < 1e-6 and res["STRt_MZLI_um"] < 1e-6
