@@ -227,3 +227,48 @@ def test_reference_circle_properties(n, R, rel, cx, cy, seed):
     # ours must never be larger
     _, r_peer = trimesh.nsphere.minimum_nsphere(xy)
     assert res["MCCI"].radius_mm <= r_peer + 1e-12 * R
+
+
+# --- global optimality against exhaustive enumeration (small profiles) ---------------------------
+
+def _bisector_intersections(xy, pairs_a, pairs_b):
+    """Centres equidistant from both points of a pair in A and of a pair in B (vectorised)."""
+    a0, a1 = xy[pairs_a[:, 0]], xy[pairs_a[:, 1]]
+    b0, b1 = xy[pairs_b[:, 0]], xy[pairs_b[:, 1]]
+    # |c-p0|² = |c-p1|²  ⇔  2(p1-p0)·c = |p1|² − |p0|²
+    A1 = 2 * (a1 - a0)
+    r1 = (a1**2).sum(1) - (a0**2).sum(1)
+    A2 = 2 * (b1 - b0)
+    r2 = (b1**2).sum(1) - (b0**2).sum(1)
+    A1 = A1[:, None, :]
+    A2 = A2[None, :, :]
+    det = A1[..., 0] * A2[..., 1] - A1[..., 1] * A2[..., 0]
+    ok = np.abs(det) > 1e-14
+    det = np.where(ok, det, 1.0)
+    cx = (r1[:, None] * A2[..., 1] - A1[..., 1] * r2[None, :]) / det
+    cy = (A1[..., 0] * r2[None, :] - r1[:, None] * A2[..., 0]) / det
+    return np.c_[cx[ok], cy[ok]]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_minimax_circles_are_global_optima_by_enumeration(seed):
+    from itertools import combinations
+
+    rng = np.random.default_rng(100 + seed)
+    n = 11
+    th = np.sort(2 * np.pi * (np.arange(n) + rng.uniform(-0.4, 0.4, n)) / n)
+    r = 3.0 + 0.01 * rng.standard_normal(n)
+    xy = np.c_[r * np.cos(th), r * np.sin(th)]
+    pairs = np.array(list(combinations(range(n), 2)))
+    # every candidate centre of a 2+2 (MZ), 3-point or 2-point (MC/MI) configuration
+    cands = _bisector_intersections(xy, pairs, pairs)
+    cands = np.vstack([cands, 0.5 * (xy[pairs[:, 0]] + xy[pairs[:, 1]])])
+    cands = cands[np.linalg.norm(cands, axis=1) < 1.0]  # centres near the profile's centre
+    D = np.linalg.norm(xy[None, :, :] - cands[:, None, :], axis=2)
+    mz = (D.max(1) - D.min(1)).min()
+    mc = D.max(1).min()
+    mi = D.min(1).max()
+    res = roundness(xy)
+    assert res["MZCI"].outer_radius_mm - res["MZCI"].inner_radius_mm == pytest.approx(mz, abs=1e-13)
+    assert res["MCCI"].radius_mm == pytest.approx(mc, abs=1e-13)
+    assert res["MICI"].radius_mm == pytest.approx(mi, abs=1e-13)
