@@ -126,3 +126,14 @@ def test_cylinder_upr(tmp_path, capsys):
     assert out["upr"] == 50
     assert out["parameters"]["CYLt_MZCY"]["value"] == pytest.approx(5.0 * h3, abs=1e-6)
     assert out["certified"]["MZCY"] is True
+
+
+def test_line_straightness(tmp_path, capsys):
+    x = np.arange(61) / 6.0
+    p = write_points_csv(tmp_path / "line.csv", np.c_[x, 0.5 + 0.01 * x + 0.001 * np.sin(2 * np.pi * x * 3 / 10)])
+    assert main(["form", str(p), "--feature", "line", "--json"]) == 0
+    par = json.loads(capsys.readouterr().out)["parameters"]
+    assert par["STRt_MZLI"]["value"] == pytest.approx(2.0 / np.sqrt(1 + 0.01**2), rel=1e-9)
+    assert par["STRt_MZLI"]["unit"] == "um" and par["STRt_LSLI"]["value"] >= par["STRt_MZLI"]["value"]
+    assert main(["form", str(p), "--feature", "line", "--upr", "50"]) == 2
+    assert "--upr" in capsys.readouterr().err

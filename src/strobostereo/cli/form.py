@@ -17,6 +17,7 @@ from strobostereo.core.errors import InputError
 class Feature(str, Enum):
     circle = "circle"
     cylinder = "cylinder"
+    line = "line"
 
 
 def _fmt(v: float, unit: str) -> str:
@@ -31,13 +32,15 @@ def _fmt(v: float, unit: str) -> str:
 @app.command("form")
 def form(
     file: Path = typer.Argument(..., help="Point set: CSV with header x_mm,y_mm[,z_mm] ('#' comments skipped) or PLY."),
-    feature: Feature = typer.Option(..., "--feature", help="circle (ISO 12181 roundness) or cylinder (ISO 12180 cylindricity)."),
+    feature: Feature = typer.Option(..., "--feature", help="circle (ISO 12181 roundness), cylinder (ISO 12180 cylindricity) or line (ISO 12780 straightness)."),
     upr: float = typer.Option(None, "--upr", help="ISO 12181-2 Gaussian filter cut-off, undulations per revolution (e.g. 15, 50, 150, 500). Default: unfiltered."),
     as_json: bool = typer.Option(False, "--json", help="Print {'parameters': {name: {value, unit}}} to stdout."),
 ) -> None:
     """Form deviations against every reference: RONt/RONp/RONv/RONq (LSCI, MZCI, MCCI, MICI)
     for a circle; CYLt/CYLp/CYLv/CYLq (LSCY, MZCY, MCCY, MICY), axis, per-section diameters and
-    median-line straightness for a cylinder. Deviations in µm, radius/centre/axis in mm."""
+    median-line straightness for a cylinder; STRt/STRp/STRv/STRq (LSLI, MZLI) for a 2-D line
+    (x_mm, y_mm) or, for a 3-D line, the diameter of its straightness zone. Deviations in µm,
+    radius/centre/axis in mm."""
     from strobostereo.form import circle_parameters, cylinder_parameters, cylindricity, reference_circle, upr_filter
     from strobostereo.form.circle import REFERENCES as CREFS
     from strobostereo.form.cylinder import REFERENCES as YREFS
@@ -71,6 +74,32 @@ def form(
                 p.advance(task)
         params = circle_parameters(results)
         extra = {"certified": {k: r.certified for k, r in results.items() if r.certified is not None}}
+    elif feature is Feature.line:
+        from strobostereo.form import median_line_straightness, straightness
+
+        if upr is not None:
+            raise InputError("--upr", "applies to circles and cylinders only, not to --feature line")
+        if pts.shape[1] == 3 and np.ptp(pts[:, 2]) <= 1e-9 * max(1.0, float(np.abs(pts).max())):
+            pts = pts[:, :2]
+        if pts.shape[1] == 2:
+            lines = straightness(pts, what=what)
+            params = {}
+            for ref, ln in lines.items():
+                for name in ("STRt", "STRp", "STRv", "STRq"):
+                    params[f"{name}_{ref}"] = {"value": getattr(ln, f"{name}_um"), "unit": "um"}
+            for ref, ln in lines.items():
+                params[f"point_x_{ref}"] = {"value": float(ln.point_mm[0]), "unit": "mm"}
+                params[f"point_y_{ref}"] = {"value": float(ln.point_mm[1]), "unit": "mm"}
+                params[f"dir_x_{ref}"] = {"value": float(ln.direction[0]), "unit": "1"}
+                params[f"dir_y_{ref}"] = {"value": float(ln.direction[1]), "unit": "1"}
+        else:
+            from strobostereo.form.cylinder import check_points_3d
+
+            st = median_line_straightness(check_points_3d(pts, what, 3))
+            params = {"STRt_LSLI": {"value": st["STRt_LSLI_um"], "unit": "um"},
+                      "STRt_MZLI": {"value": st["STRt_MZLI_um"], "unit": "um"}}
+            notes.append("3-D line: STRt is the diameter of the cylindrical tolerance zone")
+        extra = {}
     else:
         if pts.shape[1] != 3:
             raise InputError(what, "--feature cylinder needs three columns x_mm,y_mm,z_mm")
