@@ -19,7 +19,7 @@ _OPTION = {
     "blur_budget_px": "--blur-px", "part_radius_mm": "--radius-mm", "px_per_mm": "--px-per-mm",
     "averaging": "--averaging", "phase_deg": "--phase-deg", "min_pulse_us": "--min-pulse-us", "skip": "--skip",
     "stride": "--stride", "camera_min_exposure_us": "--min-exposure-us", "camera_max_exposure_us": "--max-exposure-us",
-    "trigger_margin_us": "--trigger-margin-us", "max_duration_s": "--max-duration-s", "pulse width": "pulse width",
+    "speed_tolerance": "--speed-tolerance", "trigger_margin_us": "--trigger-margin-us", "max_duration_s": "--max-duration-s", "pulse width": "pulse width",
 }
 
 
@@ -57,6 +57,7 @@ def plan(
     max_exposure_us: Optional[str] = typer.Option(None, "--max-exposure-us", help="Camera's longest exposure (µs)."),
     trigger_margin_us: str = typer.Option("10.0", "--trigger-margin-us", help="Camera trigger latency/jitter allowance (µs)."),
     max_duration_s: Optional[str] = typer.Option(None, "--max-duration-s", help="Refuse plans that take longer (s)."),
+    speed_tolerance: str = typer.Option("0.02", "--speed-tolerance", help="Spindle may run this fraction fast; spacing and blur hold there."),
     averaging: str = typer.Option("1", "--averaging", help="Frames per angle."),
     phase_deg: str = typer.Option("0.0", "--phase-deg", help="Angle of the first flash after the index pulse Z."),
     skip: Optional[str] = typer.Option(None, "--skip", help="Force i, whole revolutions between flashes."),
@@ -77,6 +78,7 @@ def plan(
     trigger_margin_us, max_duration_s, averaging, phase_deg, skip = (
         _num("--trigger-margin-us", trigger_margin_us), _num("--max-duration-s", max_duration_s),
         _num("--averaging", averaging), _num("--phase-deg", phase_deg), _num("--skip", skip))
+    speed_tolerance = _num("--speed-tolerance", speed_tolerance)
     if mode not in ("phase-shifting", "phase-locked"):
         raise InputError("--mode", f"must be phase-shifting or phase-locked, got {mode!r}")
     if stride != "auto":
@@ -95,7 +97,7 @@ def plan(
             blur_budget_px=blur_px, part_radius_mm=radius_mm, px_per_mm=px_per_mm, averaging=averaging,
             phase_deg=phase_deg, min_pulse_us=min_pulse_us, skip=skip, stride=stride,
             camera_min_exposure_us=min_exposure_us, camera_max_exposure_us=max_exposure_us,
-            trigger_margin_us=trigger_margin_us, max_duration_s=max_duration_s,
+            trigger_margin_us=trigger_margin_us, max_duration_s=max_duration_s, speed_tolerance=speed_tolerance,
         )
     except InfeasiblePlan as e:
         raise InfeasiblePlan(_OPTION.get(e.what, e.what), e.reason, e.suggestions) from None
@@ -123,7 +125,7 @@ def plan(
         ("revolutions (period) / last flash", f"{sch.revolutions} / revolution {sch.last_revolution}, {sch.duration_s:.4g} s"),
         ("min frame interval (camera, duty)", f"{sch.min_frame_interval_s * 1e3:.4g} ms"),
         ("pulse width", f"{sch.pulse_width_us:.4g} µs, set by {sch.pulse_limited_by} (blur-limited max {sch.max_pulse_us:.4g} µs)"),
-        ("blur", f"{sch.blur_px:.3g} px (budget {sch.blur_budget_px:g} px)"),
+        ("blur", f"{sch.blur_px:.3g} px, {sch.blur_px_at_max_speed:.3g} px at +{sch.speed_tolerance:g} speed (budget {sch.blur_budget_px:g} px)"),
         ("surface speed ω·r", f"{sch.surface_speed_mm_s:.4g} mm/s at {sch.px_per_mm:g} px/mm"),
         ("pulse width ratio τ·f_s", f"{sch.pulse_width_ratio:.3g} rev ({sch.pulse_angle_deg:.3g}°)"),
         ("LED duty τ·F", f"{sch.duty:.3g} (max {sch.led_max_duty:g})"),

@@ -45,7 +45,9 @@ shorter whenever the camera needs a fraction of a revolution more than :math:`i 
 *Camera and LED limits.* Flashes must be at least
 :math:`t_{min} = \max(1/\mathrm{fps},\ t_{exp} + t_{readout},\ \tau/D_{max})` apart (frame rate,
 non-overlapped exposure plus readout, LED mean duty :math:`\tau F \le D_{max}`); :math:`i` (and
-:math:`s`) is the smallest giving :math:`1/F \ge t_{min}`. The cameras are triggered
+:math:`s`) is the smallest giving :math:`1/F \ge t_{min}` even when the spindle runs fast by the
+speed tolerance :math:`\varepsilon` (flashes fire on counts, so they come sooner): the step is
+:math:`\ge t_{min} f_s (1 + \varepsilon)` revolutions, and the blur budget is met at that speed too. The cameras are triggered
 :math:`L = \lceil t_{margin} C f_s\rceil` counts before the LED so their exposure (default
 :math:`L/(C f_s) + \tau + t_{margin}`) holds the whole pulse.
 
@@ -190,6 +192,9 @@ class Schedule(BaseModel):
     start_revolution: int  # revolution of the first flash (1 when the camera lead crosses Z)
     duration_s: float  # from the first index pulse to the end of the last pulse
     min_frame_interval_s: float  # what the camera and LED duty allow
+    min_step_revolutions: float  # that interval in revolutions at the fastest speed, rpm·(1 + tol)
+    speed_tolerance: float  # the spindle may run this fraction fast; spacing and blur hold there
+    blur_px_at_max_speed: float  # blur at rpm·(1 + speed_tolerance) (≤ blur_budget_px)
     camera_limited: bool
 
     # exposure budget
@@ -285,10 +290,10 @@ def max_pulse_width_us(rpm: float, blur_budget_px: float, part_radius_mm: float,
 
 def recommend_pulse_width(
     rpms, blur_budget_px: float = 0.5, part_radius_mm: float = 1.5875, px_per_mm: float = DEFAULT_PX_PER_MM,
-    camera_fps: float = 30.0, led_max_duty: float = 0.01, min_pulse_us: float = 1.0,
+    camera_fps: float = 30.0, led_max_duty: float = 0.01, min_pulse_us: float = 1.0, speed_tolerance: float = 0.02,
 ) -> list[dict]:
     """Recommended LED pulse per RPM (the seed's "pulse width ratio", §3.3), as :func:`plan_schedule`
-    chooses it: ``τ = clip(D_max / fps, τ_light, b_max / (2π f_s r s))``.
+    chooses it: ``τ = clip(D_max / fps, τ_light, b_max / (2π f_s (1 + tol) r s))``.
 
     Returns one dict per RPM with ``rpm, pulse_width_us, max_pulse_us, blur_px, pulse_width_ratio``
     (τ·f_s, a fraction of a revolution), ``pulse_angle_deg`` and ``limited_by``. An RPM at which no
@@ -299,7 +304,7 @@ def recommend_pulse_width(
         s = plan_schedule(rpm=float(rpm), images_per_rev=1, encoder=Encoder(lines=1, decoding=1), camera_fps=camera_fps,
                           mode="phase-locked", led_max_duty=led_max_duty, blur_budget_px=blur_budget_px,
                           part_radius_mm=part_radius_mm, px_per_mm=px_per_mm, min_pulse_us=min_pulse_us,
-                          trigger_margin_us=0.0)
+                          trigger_margin_us=0.0, speed_tolerance=speed_tolerance)
         out.append(dict(rpm=s.rpm, pulse_width_us=s.pulse_width_us, max_pulse_us=s.max_pulse_us, blur_px=s.blur_px,
                         pulse_width_ratio=s.pulse_width_ratio, pulse_angle_deg=s.pulse_angle_deg,
                         limited_by=s.pulse_limited_by))
@@ -333,6 +338,7 @@ def plan_schedule(
     camera_min_exposure_us: float = 0.0,
     camera_max_exposure_us: float | None = None,
     max_duration_s: float | None = None,
+    speed_tolerance: float = 0.02,
 ) -> Schedule:
     """Plan when to flash the LED and trigger both cameras (seed §3.3, eqs 9–11 as re-derived in
     this module's docstring).
@@ -377,6 +383,10 @@ def plan_schedule(
         (with the trigger lead and margin) must fit in the maximum.
     max_duration_s : float, optional
         Refuse schedules that take longer, suggesting the stride, frame rate or frame count that fit.
+    speed_tolerance : float
+        The spindle may run up to this fraction faster than ``rpm`` (speed ripple, control error).
+        Flashes fire on counts, so their angles do not move, but they come sooner and blur more:
+        the flash spacing and the blur budget are met at ``rpm·(1 + speed_tolerance)``.
 
     Returns
     -------
@@ -435,6 +445,9 @@ def plan_schedule(
         raise InputError("exposure_us", f"{exposure_us:g} µs is outside the camera's exposure range [{exp_min * 1e6:g}, {hi}] µs")
     if max_duration_s is not None:
         max_duration_s = _finite_pos("max_duration_s", max_duration_s)
+    tol = _finite_pos("speed_tolerance", speed_tolerance, allow_zero=True)
+    if tol >= 1:
+        raise InputError("speed_tolerance", f"is a fraction of the speed in [0, 1), got {speed_tolerance!r}")
     if mode == "phase-locked" and stride != 1:
         raise InputError("stride", "applies to phase-shifting schedules only")
     if stride != "auto":
@@ -450,7 +463,7 @@ def plan_schedule(
         readout_us=readout_us, led_max_duty=duty_max, blur_budget_px=budget, part_radius_mm=radius,
         px_per_mm=scale, averaging=avg, phase_deg=phase, min_pulse_us=tau_lo * 1e6,
         trigger_margin_us=margin * 1e6, skip=skip, stride=stride, camera_min_exposure_us=exp_min * 1e6,
-        camera_max_exposure_us=None if exp_max is None else exp_max * 1e6,
+        camera_max_exposure_us=None if exp_max is None else exp_max * 1e6, speed_tolerance=tol,
     )
 
     C = encoder.counts_per_rev
@@ -463,10 +476,11 @@ def plan_schedule(
         raise InputError("images_per_rev (N)", f"N × averaging = {N * avg} frames is more than the {MAX_FRAMES} a schedule holds")
 
     fs = rpm / 60.0
+    fs_max = fs * (1 + tol)  # the fastest the spindle may turn: plan spacing and blur for it
     v_mm_s = 2 * math.pi * fs * radius
-    tau_blur = budget / (v_mm_s * scale)
+    tau_blur = budget / (v_mm_s * (1 + tol) * scale)
     # cameras are triggered a whole number of counts before the LED so the exposure holds the pulse
-    lead_counts = math.ceil(margin * C * fs - _EPS) if margin > 0 else 0
+    lead_counts = math.ceil(margin * C * fs_max - _EPS) if margin > 0 else 0
     lead_s = lead_counts / (C * fs)
 
     # ---- pulse width: blur (and exposure) bound it above, brightness below -------------------
@@ -480,12 +494,12 @@ def plan_schedule(
         sug: dict = {}
         if why_hi == "blur budget":
             sug["rpm ≤"] = rpm * tau_blur / tau_lo
-            sug["blur budget (px) ≥"] = blur_px(rpm, tau_lo * 1e6, radius, scale)
+            sug["blur budget (px) ≥"] = blur_px(rpm * (1 + tol), tau_lo * 1e6, radius, scale)
             sug["px per mm ≤"] = scale * tau_blur / tau_lo
             sug["min pulse (µs) ≤"] = tau_blur * 1e6
             problem = (
-                f"a {tau_lo * 1e6:.4g} µs pulse (needed for brightness) blurs {blur_px(rpm, tau_lo * 1e6, radius, scale):.3g} px "
-                f"at {rpm:g} RPM (surface speed {v_mm_s:.4g} mm/s, {scale:g} px/mm), over the {budget:g} px budget "
+                f"a {tau_lo * 1e6:.4g} µs pulse (needed for brightness) blurs {blur_px(rpm * (1 + tol), tau_lo * 1e6, radius, scale):.3g} px "
+                f"at {rpm * (1 + tol):.6g} RPM (+{tol:.3g} speed tolerance; surface speed {v_mm_s * (1 + tol):.4g} mm/s, {scale:g} px/mm), over the {budget:g} px budget "
                 f"(longest pulse {tau_blur * 1e6:.4g} µs)"
             )
         else:
@@ -514,7 +528,7 @@ def plan_schedule(
     t_min = max(t_cam, t_duty)
 
     # ---- skip i (and stride s) and the frame positions ---------------------------------------
-    need = t_min * fs * (1 - 1e-12)  # revolutions the camera/LED need between flashes
+    need = t_min * fs_max * (1 - 1e-12)  # revolutions the camera/LED need between flashes, at top speed
     if mode == "phase-shifting":
         # a flash every M/N revolutions, M = iN + s with gcd(s, N) = 1, visits all N angles
         if stride == "auto":
@@ -595,14 +609,14 @@ def plan_schedule(
     speed_tol = 1.0 / (C * fs * frames[-1].time_s) if frames[-1].time_s > 0 else None
 
     # ---- explanations ------------------------------------------------------------------------
-    revs_per_frame = t_min * fs
+    revs_per_frame = need
     limiter = "camera" if t_cam >= t_duty else "LED-duty"
     camera_limited = (mode == "phase-shifting" and i > 0) or (mode == "phase-locked" and i > 1)
     if camera_limited and skip is None:
         what = f"{fps:g} fps" if limiter == "camera" else f"a {tau * 1e6:.4g} µs pulse at duty ≤ {duty_max:g}"
         step = f"{i} + {s_step}/{N}" if mode == "phase-shifting" else f"{i}"
         notes.append(
-            f"{limiter}-limited: at {rpm:g} RPM ({fs:.4g} rev/s) {what} allows one frame per ≥ {t_min * 1e3:.4g} ms "
+            f"{limiter}-limited: at {rpm:g} RPM ({fs:.4g} rev/s, planned for +{tol:.3g}) {what} allows one frame per ≥ {t_min * 1e3:.4g} ms "
             f"= {revs_per_frame:.4g} revolutions, so flashes are {step} revolutions apart "
             f"(F = {F:.6g} Hz); the last of {n_frames} frames is in revolution {frames[-1].revolution} ({duration:.4g} s after Z), "
             f"and the schedule takes {revolutions} revolutions ({revolutions / fs:.4g} s)"
@@ -636,7 +650,8 @@ def plan_schedule(
             f"(largest error {qmax:.3g}° = {qmax / (360.0 / C):.3g} counts)"
         )
     notes.append(
-        f"pulse {tau * 1e6:.4g} µs (≤ {tau_blur * 1e6:.4g} µs for {budget:g} px blur at {v_mm_s:.4g} mm/s surface speed): "
+        f"pulse {tau * 1e6:.4g} µs (≤ {tau_blur * 1e6:.4g} µs for {budget:g} px blur at {v_mm_s * (1 + tol):.4g} mm/s, "
+        f"the surface speed at +{tol:g}): "
         f"blur {b:.3g} px, pulse width ratio {tau * fs:.3g} of a revolution, duty {tau * F:.3g} (max {duty_max:g}), "
         f"light {tau / tau_lo:.3g}× the {tau_lo * 1e6:.4g} µs minimum"
     )
@@ -653,7 +668,8 @@ def plan_schedule(
         led_max_duty=duty_max, blur_budget_px=budget, part_radius_mm=radius, px_per_mm=scale,
         spindle_hz=fs, skip_revolutions=i, stride=s_step, flash_period_s=period, apparent_hz=apparent,
         cycle_revolutions=cycle, index_delay_s=phase / 360.0 / fs, start_revolution=start_rev, duration_s=duration,
-        min_frame_interval_s=t_min, camera_limited=camera_limited,
+        min_frame_interval_s=t_min, min_step_revolutions=need, speed_tolerance=tol,
+        blur_px_at_max_speed=b * (1 + tol), camera_limited=camera_limited,
         exposure_us=exp_s * 1e6, readout_us=readout_us, camera_lead_us=lead_s * 1e6,
         camera_lead_counts=lead_counts, duty=tau * F, surface_speed_mm_s=v_mm_s,
         max_pulse_us=tau_blur * 1e6, pulse_limited_by=limited_by, min_pulse_us=tau_lo * 1e6, pulse_width_ratio=tau * fs,

@@ -125,7 +125,8 @@ def test_stride_auto_visits_every_angle_once_per_cycle_and_is_shortest(rpm, N, l
     assert math.gcd(M, N) == 1 and M == s.skip_revolutions * N + s.stride
     for m in range(avg):
         assert sorted(f.angle_index for f in s.frames[m * N:(m + 1) * N]) == list(range(N))
-    need = s.min_frame_interval_s * s.spindle_hz
+    need = s.min_step_revolutions
+    assert need == pytest.approx(s.min_frame_interval_s * s.spindle_hz * (1 + s.speed_tolerance), rel=1e-9)
     assert M / N >= need * (1 - 1e-9)
     # no shorter coprime period would do: every M' < M is too fast for the camera or not coprime
     assert all(Mp / N < need * (1 - 1e-12) or math.gcd(Mp, N) != 1 for Mp in range(max(1, M - 3 * N), M))
@@ -173,11 +174,12 @@ def test_pulse_width_within_blur_budget(rpm, budget, radius, scale):
         s = plan_schedule(rpm=rpm, images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30,
                           blur_budget_px=budget, part_radius_mm=radius, px_per_mm=scale)
     except InfeasiblePlan as e:
-        # refused only when the brightness floor (1 µs) blurs more than the budget
-        assert blur_px(rpm, 1.0, radius, scale) > budget
+        # refused only when the brightness floor (1 µs) blurs more than the budget at +2 % speed
+        assert blur_px(rpm * 1.02, 1.0, radius, scale) > budget
         assert e.suggestions["rpm ≤"] < rpm
         return
     assert s.blur_px <= budget * (1 + 1e-9)
+    assert s.blur_px_at_max_speed <= budget * (1 + 1e-9)
     assert s.blur_px == pytest.approx(blur_px(rpm, s.pulse_width_us, radius, scale), rel=1e-12)
     # the seed's pulse width ratio τ·f_s is the same at every RPM for a given blur budget
     assert s.pulse_width_ratio == pytest.approx(s.pulse_width_us * 1e-6 * rpm / 60, rel=1e-12)
@@ -308,7 +310,7 @@ def test_model_dump_round_trip():
 def test_seed_eq9_counts_revolutions_not_images(rpm, N):
     # with i = 1 our F (eq A) makes the seed's eq 9 give N + 1 (revolutions per apparent revolution) …
     s = plan_schedule(rpm=rpm, images_per_rev=N, encoder=Encoder(lines=2048), camera_fps=1e-3 + rpm / 60 / 1.01,
-                      skip=1, blur_budget_px=1e3)
+                      skip=1, blur_budget_px=1e3, speed_tolerance=0.0)
     F = s.flash_hz
     assert rpm / (rpm - 60 * F) == pytest.approx(N + 1, rel=1e-6)
     # … while the corrected form N = 60F/(RPM − 60 i F) gives N, and corrected eq 11 gives −60/(N·RPM)
@@ -367,14 +369,14 @@ def test_recommended_pulse_is_what_the_planner_uses(rpm, N, fps, budget, duty):
     try:
         (rec,) = recommend_pulse_width(rpm, **kw)
     except InfeasiblePlan:
-        assert blur_px(rpm, 1.0, 1.5875, 100.0) > budget
+        assert blur_px(rpm * 1.02, 1.0, 1.5875, 100.0) > budget
         return
     s = plan_schedule(rpm=rpm, images_per_rev=N, encoder=Encoder(lines=2048), trigger_margin_us=0.0, **kw)
     assert rec["pulse_width_us"] == pytest.approx(s.pulse_width_us, rel=1e-12)
     assert rec["blur_px"] <= budget * (1 + 1e-9)
     # the pulse width ratio τ·f_s: constant over RPM while the blur budget sets the pulse
     if rec["limited_by"] == "blur budget":
-        assert rec["pulse_width_ratio"] == pytest.approx(budget / (2 * math.pi * 1.5875 * 100.0), rel=1e-9)
+        assert rec["pulse_width_ratio"] == pytest.approx(budget / (2 * math.pi * 1.5875 * 100.0 * 1.02), rel=1e-9)
     else:
         assert rec["pulse_width_us"] < rec["max_pulse_us"] * (1 + 1e-9)
 
@@ -414,3 +416,22 @@ def test_schedule_repeats_every_revolutions(rpm, N, ln, dec, fps, mode, avg, pha
     if mode == "phase-shifting":
         assert R == avg * s.cycle_revolutions
         assert q2[len(q)] - q2[len(q) - 1] - (q[1] - q[0] if len(q) > 1 else q2[len(q)] - q2[len(q) - 1]) in (-1, 0, 1)
+
+
+@FAST
+@given(rpms, Ns, lines, decodings, fpss, modes, st.floats(0.0, 0.2), st.floats(0.0, 1.0))
+def test_spacing_holds_when_the_spindle_runs_fast_within_tolerance(rpm, N, ln, dec, fps, mode, tol, frac):
+    s = _plan(rpm, N, ln, dec, fps, mode=mode, speed_tolerance=tol, avg=2)
+    C = s.counts_per_rev
+    fast_hz = s.spindle_hz * (1 + tol * frac)  # any speed up to the tolerance
+    t = [(f.revolution * C + f.encoder_count) / (C * fast_hz) for f in s.frames]  # firing on counts
+    slack = 1.0 / (C * fast_hz)
+    assert min(b - a for a, b in zip(t, t[1:])) >= 1.0 / fps - slack - 1e-12
+    assert blur_px(rpm * (1 + tol * frac), s.pulse_width_us, s.part_radius_mm, s.px_per_mm) <= s.blur_budget_px * (1 + 1e-9)
+    # the angles do not move with speed: they are counts
+    assert all(f.angle_deg == f.encoder_count * 360.0 / C for f in s.frames)
+
+
+def test_speed_tolerance_bad_input():
+    with pytest.raises(InputError, match="speed_tolerance"):
+        plan_schedule(rpm=90, images_per_rev=18, encoder=Encoder(lines=2048), camera_fps=30, speed_tolerance=1.5)
