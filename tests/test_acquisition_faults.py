@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -206,3 +207,51 @@ def test_kill_9_while_writing_then_resume(tmp_path, where, expect_event):
     assert res["frames"] == 18 and res["complete"]
     after = _hashes(run)
     assert all(after[k] == v for k, v in kept.items())
+
+
+def test_camera_that_never_delivers_ends_incomplete_with_a_clear_report(tmp_path):
+    cfg = _cfg(n=4)
+    w, rep, _ = _run(tmp_path, cfg, faults={"right": {"miss_prob": 1.0}})  # trigger cable unplugged
+    assert not rep.complete and rep.passes == 3 and w.manifest.frames == []
+    drops = [e for e in w.manifest.events if e["kind"] == "dropped_trigger"]
+    assert len(drops) == 12 and all(e["cameras"] == ["right"] for e in drops)
+    assert "0/4 frames" in rep.summary() and "missing plan slots [0, 1, 2, 3]" in rep.summary()
+    assert not read_manifest(w.root).complete
+
+
+def test_controller_port_lost_mid_run(tmp_path):
+    cfg = _cfg(n=18)
+    plan_d = build_plan(cfg)
+    w = RunWriter.create(tmp_path / "run", rig=cfg.model_dump(mode="json"), plan=plan_d)
+    rig = open_rig(cfg)
+    fired = []
+
+    def pull_cable(t, a, p):
+        fired.append(t)
+        if len(fired) == 6:
+            threading.Thread(target=rig.emulator.disconnect).start()  # USB cable pulled
+
+    rig.emulator.connect(pull_cable)
+    try:
+        rep = acquire(w, rig.controller, rig.cameras, plan_from_schedule(plan_d), settle_s=0.3)
+    finally:
+        rig.close()
+    assert rep.disconnected == "controller" and not rep.complete
+    assert any(e["kind"] == "device_disconnected" and e["device"] == "controller" for e in w.manifest.events)
+    assert len(w.manifest.frames) <= 6
+    check_run(w.root, RENDER)
+
+
+def test_plan_for_another_encoder_is_refused(tmp_path):
+    from strobostereo.core.errors import InputError
+
+    cfg = _cfg(n=4)
+    other = parse_rig({"encoder": {"lines": 1024}, "plan": {"images_per_rev": 4}})
+    plan = plan_from_schedule(build_plan(other))
+    w = RunWriter.create(tmp_path / "run", plan={})
+    rig = open_rig(cfg)
+    try:
+        with pytest.raises(InputError, match="4096 counts/rev but the controller's encoder gives 8192"):
+            acquire(w, rig.controller, rig.cameras, plan)
+    finally:
+        rig.close()

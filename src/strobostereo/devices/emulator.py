@@ -19,6 +19,7 @@ the cameras see a duplicated trigger the firmware knows nothing about).
 from __future__ import annotations
 
 import os
+import select
 import threading
 import time
 import tty
@@ -72,6 +73,8 @@ class FirmwareEmulator:
     def _send(self, body: str) -> None:
         data = sp.encode(body)
         with self._lock:
+            if self.master_fd < 0:  # closed: never write to a recycled descriptor number
+                return
             try:
                 os.write(self.master_fd, data)
             except OSError:
@@ -79,10 +82,15 @@ class FirmwareEmulator:
 
     def _serve(self) -> None:
         buf = b""
+        fd = self.master_fd
         while not self._stop.is_set():
             try:
-                chunk = os.read(self.master_fd, 4096)
-            except OSError:
+                # poll, so close() never has to close a descriptor this thread is blocked on
+                ready, _, _ = select.select([fd], [], [], 0.05)
+                if not ready:
+                    continue
+                chunk = os.read(fd, 4096)
+            except (OSError, ValueError):
                 return
             if not chunk:
                 return
@@ -231,13 +239,21 @@ class FirmwareEmulator:
 
     # --- teardown --------------------------------------------------------------------------
     def close(self) -> None:
+        """Power off / pull the cable: the host's port sees a hang-up."""
         self._disarm.set()
         self._stop.set()
-        for fd in (self.master_fd, self.slave_fd):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
+        if self._reader.is_alive() and self._reader is not threading.current_thread():
+            self._reader.join(timeout=1.0)
+        with self._lock:
+            fds, self.master_fd, self.slave_fd = (self.master_fd, self.slave_fd), -1, -1
+        for fd in fds:
+            if fd >= 0:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+
+    disconnect = close
 
     def __enter__(self):
         return self
