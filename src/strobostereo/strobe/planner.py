@@ -532,10 +532,7 @@ def plan_schedule(
     if mode == "phase-shifting":
         # a flash every M/N revolutions, M = iN + s with gcd(s, N) = 1, visits all N angles
         if stride == "auto":
-            M = max(1, math.ceil(need * N - _EPS))
-            while M / N < need or math.gcd(M, N) != 1:
-                M += 1
-            M_min = M
+            M = M_min = _shortest_coprime_step(need, N)
         else:
             i_min = max(0, math.ceil(need - stride / N - _EPS))
             while i_min + stride / N < need:
@@ -611,7 +608,7 @@ def plan_schedule(
     # ---- explanations ------------------------------------------------------------------------
     revs_per_frame = need
     limiter = "camera" if t_cam >= t_duty else "LED-duty"
-    camera_limited = (mode == "phase-shifting" and i > 0) or (mode == "phase-locked" and i > 1)
+    camera_limited = (mode == "phase-shifting" and M > 1) or (mode == "phase-locked" and i > 1)
     if camera_limited and skip is None:
         what = f"{fps:g} fps" if limiter == "camera" else f"a {tau * 1e6:.4g} µs pulse at duty ≤ {duty_max:g}"
         step = f"{i} + {s_step}/{N}" if mode == "phase-shifting" else f"{i}"
@@ -623,9 +620,7 @@ def plan_schedule(
             + (f"; the {N} angles repeat every {cycle} spindle revolutions" if mode == "phase-shifting" and avg > 1 else "")
         )
     if mode == "phase-shifting" and stride != "auto" and N > 1:
-        M_auto = max(1, math.ceil(need * N - _EPS))
-        while M_auto / N < need or math.gcd(M_auto, N) != 1:
-            M_auto += 1
+        M_auto = _shortest_coprime_step(need, N)
         if M_auto < M * 0.9:
             notes.append(
                 f"stride 'auto' would visit the same {N} angles in {M_auto} instead of {M} revolutions "
@@ -676,6 +671,15 @@ def plan_schedule(
         pulse_angle_deg=360.0 * tau * fs, quantisation_error_deg=qmax,
         quantisation_error_counts=qmax / (360.0 / C), frequency_form_speed_tolerance=speed_tol, notes=notes,
     )
+
+
+def _shortest_coprime_step(need_revs: float, N: int) -> int:
+    """Smallest M with M/N ≥ ``need_revs`` and gcd(M, N) = 1: a flash every M/N revolutions then
+    visits all N angles (stride form, module docstring)."""
+    M = max(1, math.ceil(need_revs * N - _EPS))
+    while M / N < need_revs or math.gcd(M, N) != 1:
+        M += 1
+    return M
 
 
 def _too_long(base: dict, limit: float, t0: float, tau: float, period: float, duration: float) -> InfeasiblePlan:
