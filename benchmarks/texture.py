@@ -12,6 +12,10 @@ runs on a nearest-filled copy (``fill_nonmeasured('nearest')``, as in the data R
 ours (a) on the *same* filled map, which isolates definitional differences, and (b) on the original
 map with the missing points excluded (our NaN-aware default). No levelling (``level="mean"``).
 
+Part "profile": the multi-sine known-answer profile through our λc filter (default and truncated
+policies) and through surfalize's ``GaussianFilter`` (``ndimage.gaussian_filter``, reflect ends),
+each against the ideal ISO 16610-21 values of the data README.
+
 Part "speed": one N×N (default 4096) synthetic rough surface, no missing points. Each parameter is
 computed from scratch by each library, side by side in one run (fresh ``surfalize.Surface`` per call,
 so its caches do not help it; our ``areal_parameter`` recomputes everything too); best of
@@ -80,6 +84,33 @@ def part_scans():
             print(f"{n:6} {unit:4} {ref:18.6f} {a:14.6f} {rel:9.1e} {b:16.6f}")
 
 
+def part_profile():
+    """λc end effects on the multi-sine known-answer profile: ours vs surfalize's reflect policy."""
+    import surfalize
+    from surfalize.filter import GaussianFilter
+
+    from strobostereo.io.profiles import read_profile_csv
+    from strobostereo.texture.profile import profile_parameters
+
+    ideal = {"Ra": 0.872435549, "Rq": 1.066652097, "Rz": 3.985488359, "Rt": 4.961333182}
+    prof = read_profile_csv(_data_root() / "metrology" / "analytic_profiles" / "multisine_lc0p8.csv")
+    step_um = prof.dx_mm * 1e3
+    sp = surfalize.Profile(prof.z_um.copy(), step_um)
+    r = GaussianFilter(800.0, "highpass", endeffect_mode="reflect")(sp).data  # λc = 800 µm
+    win = r[800:8800]  # the README's evaluation window (λc/2 run-in/run-out)
+    sur_full = {"Ra": np.mean(np.abs(r - r.mean())), "Rq": np.sqrt(np.mean((r - r.mean()) ** 2)),
+                "Rz": float(surfalize.Profile(r.copy(), step_um).Rz()), "Rt": np.ptp(r)}
+    sec = (win - win.mean()).reshape(5, -1)
+    sur_win = {"Ra": np.mean(np.abs(win - win.mean())), "Rq": np.sqrt(np.mean((win - win.mean()) ** 2)),
+               "Rz": np.mean(sec.max(1) - sec.min(1)), "Rt": np.ptp(win)}
+    ours = profile_parameters(prof, 0, 0.8)
+    ours_t = profile_parameters(prof, 0, 0.8, end="truncated")
+    print("\nmulti-sine λc = 0.8 mm, relative deviation from the ideal ISO 16610-21 Gaussian values")
+    print(f"{'param':6} {'ideal um':>12} {'ours ideal-policy':>18} {'ours truncated':>15} {'surfalize reflect, window':>26} {'surfalize reflect, whole':>25}")
+    for k, ref in ideal.items():
+        print(f"{k:6} {ref:12.9f} {ours[k] / ref - 1:18.1e} {ours_t[k] / ref - 1:15.1e} {sur_win[k] / ref - 1:26.1e} {sur_full[k] / ref - 1:25.1e}")
+
+
 def _rough_surface(n: int, seed: int = 0) -> np.ndarray:
     from scipy import ndimage
 
@@ -124,7 +155,7 @@ def part_speed(n: int, repeat: int):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--part", choices=["scans", "speed", "all"], default="all")
+    ap.add_argument("--part", choices=["scans", "profile", "speed", "all"], default="all")
     ap.add_argument("--n", type=int, default=4096)
     ap.add_argument("--repeat", type=int, default=2)
     a = ap.parse_args()
@@ -134,6 +165,8 @@ def main():
         sys.exit("surfalize is not installed in this environment; see the module docstring (it is GPL: benchmark venv only)")
     if a.part in ("scans", "all"):
         part_scans()
+    if a.part in ("profile", "all"):
+        part_profile()
     if a.part in ("speed", "all"):
         part_speed(a.n, a.repeat)
 

@@ -174,7 +174,7 @@ def height_parameters(z_ref: np.ndarray) -> dict:
 
 # --- hybrid parameters (§4.3) ----------------------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM)
 def _sdq(z, dx, dy):
     h, w = z.shape
     sx = 0.0
@@ -203,7 +203,7 @@ def _sdq(z, dx, dy):
     return math.sqrt(sx / nx + sy / ny)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM)
 def _sdr(z, dx, dy):
     h, w = z.shape
     cz = (dx * dy) ** 2
@@ -241,7 +241,7 @@ def sdr(z_ref, dx_um: float, dy_um: float) -> float:
 
 # --- spatial parameters (§4.2) ---------------------------------------------------------------------
 
-def autocorrelation(z_ref: np.ndarray, max_lag: int | None = None) -> np.ndarray:
+def autocorrelation(z_ref: np.ndarray, max_lag: int | None = None, offset: float = 0.0) -> np.ndarray:
     """Unbiased linear ACF for lags −L..L on each axis (origin at the centre), NaN-aware.
 
     ``ACF(τ) = Σ z(r)·z(r+τ) / (number of valid pairs at τ)``, computed by FFT with zero padding
@@ -253,7 +253,7 @@ def autocorrelation(z_ref: np.ndarray, max_lag: int | None = None) -> np.ndarray
     Ly = h - 1 if max_lag is None else min(int(max_lag), h - 1)
     Lx = w - 1 if max_lag is None else min(int(max_lag), w - 1)
     # float32 FFTs: ACF values are compared with a 0.2 threshold, 1e-6 relative is ample
-    zf = np.where(valid, z_ref, 0.0).astype(np.float32)
+    zf = np.where(valid, z_ref - offset, 0.0).astype(np.float32)
     shape = (sfft.next_fast_len(h + Ly, real=True), sfft.next_fast_len(w + Lx, real=True))
 
     def corr(a):
@@ -311,7 +311,7 @@ def decay_lengths(acf: np.ndarray, dx_mm: float, dy_mm: float, s: float = 0.2):
     return float(d.min()), float(d.max()), not touches
 
 
-def sal_str(z_ref, dx_mm: float, dy_mm: float, s: float = 0.2) -> tuple[float, float]:
+def sal_str(z_ref, dx_mm: float, dy_mm: float, s: float = 0.2, offset: float = 0.0) -> tuple[float, float]:
     """(Sal in mm, Str) from the ACF, ISO 25178-2 §4.2.1–4.2.2, threshold s (ISO 25178-3: 0.2).
 
     The ACF is first computed for lags up to n/8 (at least 128); while the decay region reaches
@@ -322,7 +322,7 @@ def sal_str(z_ref, dx_mm: float, dy_mm: float, s: float = 0.2) -> tuple[float, f
     full = max(h, w) - 1
     L = min(full, max(128, max(h, w) // 8))
     while True:
-        acf = autocorrelation(z_ref, max_lag=L)
+        acf = autocorrelation(z_ref, max_lag=L, offset=offset)
         short, long_, inside = decay_lengths(acf, dx_mm, dy_mm, s)
         at_full = acf.shape[0] >= 2 * h - 1 and acf.shape[1] >= 2 * w - 1
         if inside or at_full:
@@ -355,9 +355,9 @@ def _angular_bins(F, fy, fx, w_full, step_deg, nb, power):
     return spec
 
 
-def angular_spectrum(z_ref, dx_mm: float, dy_mm: float, step_deg: float = 0.5, power: bool = True):
+def angular_spectrum(z_ref, dx_mm: float, dy_mm: float, step_deg: float = 0.5, power: bool = True, offset: float = 0.0):
     """(angles_deg, spectrum): FFT power (or amplitude) accumulated in angular bins (§3.2.15)."""
-    z = np.where(np.isfinite(z_ref), z_ref, 0.0).astype(np.float32)  # missing points at the mean
+    z = np.where(np.isfinite(z_ref), z_ref - offset, 0.0).astype(np.float32)  # missing points at the mean
     h, w = z.shape
     F = sfft.rfft2(z, workers=_WORKERS)
     nb = int(round(180.0 / step_deg))
@@ -365,15 +365,15 @@ def angular_spectrum(z_ref, dx_mm: float, dy_mm: float, step_deg: float = 0.5, p
     return np.arange(nb) * step_deg, spec
 
 
-def std(z_ref, dx_mm: float, dy_mm: float, step_deg: float = 0.5) -> float:
+def std(z_ref, dx_mm: float, dy_mm: float, step_deg: float = 0.5, offset: float = 0.0) -> float:
     """Std (deg), ISO 25178-2 §4.3.4: angle of the maximum of the angular power spectrum."""
-    ang, spec = angular_spectrum(z_ref, dx_mm, dy_mm, step_deg)
+    ang, spec = angular_spectrum(z_ref, dx_mm, dy_mm, step_deg, offset=offset)
     return float(ang[int(np.argmax(spec))])
 
 
 # --- functional parameters (§4.4) ------------------------------------------------------------------
 
-def material_parameters(z_ref, smr_c_um: float = 0.0, sdc_pct=(2.5, 50.0), names=None) -> dict:
+def material_parameters(z_ref, smr_c_um: float = 0.0, sdc_pct=(2.5, 50.0), names=None, offset: float = 0.0) -> dict:
     """Smr(c), Sdc(p, q), Sk, Spk, Svk, Smr1, Smr2 from the areal material ratio curve.
 
     Only what ``names`` asks for is computed (Smr(c) alone is one O(n) count, no curve).
@@ -386,7 +386,7 @@ def material_parameters(z_ref, smr_c_um: float = 0.0, sdc_pct=(2.5, 50.0), names
         raise InputError("height map", "has fewer than 2 valid points for the material ratio curve")
     out = {}
     if "Smr" in want:
-        out["Smr"] = 100.0 * _count_ge(v, float(smr_c_um)) / v.size
+        out["Smr"] = 100.0 * _count_ge(v, float(smr_c_um) + offset) / v.size  # c above the reference
     if want - {"Smr"}:
         mc = MaterialCurve(v)
         if "Sdc" in want:
@@ -431,14 +431,17 @@ def areal_parameters(hmap: HeightMap, names=None, level: str = "plane", mask=Non
     if bad:
         raise InputError("parameter", f"unknown areal parameter(s) {bad}; known: {list(UNITS)}")
     out: dict = {}
-    if level == "mean" and all(n in HEIGHT for n in want):
-        # the moment kernel centres on the mean itself: no referred copy of the map is needed
+    if level == "mean":
+        # No referred copy of the map: the moment kernel centres itself, Sdq/Sdr/Sk/Sdc are
+        # shift-invariant, and ACF/Std/Smr(c) take the mean as an offset.
         z = _masked(hmap, mask)
-        if not np.isfinite(z).any():
+        s_ = _plane_sums(z, False)
+        if s_[0] == 0:
             raise InputError("height map", "has no valid point (all NaN or masked); nothing to evaluate")
-        out.update(height_parameters(z))
-        return {n: out[n] for n in want}
-    z = prepare(hmap, level=level, mask=mask)
+        off = s_[6] / s_[0]
+    else:
+        z = prepare(hmap, level=level, mask=mask)
+        off = 0.0
     if any(n in HEIGHT for n in want):
         out.update(height_parameters(z))
     dx_um, dy_um = hmap.dx_mm * 1e3, hmap.dy_mm * 1e3
@@ -447,9 +450,9 @@ def areal_parameters(hmap: HeightMap, names=None, level: str = "plane", mask=Non
     if "Sdr" in want:
         out["Sdr"] = sdr(z, dx_um, dy_um)
     if "Sal" in want or "Str" in want:
-        out["Sal"], out["Str"] = sal_str(z, hmap.dx_mm, hmap.dy_mm, s)
+        out["Sal"], out["Str"] = sal_str(z, hmap.dx_mm, hmap.dy_mm, s, offset=off)
     if "Std" in want:
-        out["Std"] = std(z, hmap.dx_mm, hmap.dy_mm)
+        out["Std"] = std(z, hmap.dx_mm, hmap.dy_mm, offset=off)
     if any(n in ("Smr", "Sdc", "Sk", "Spk", "Svk", "Smr1", "Smr2") for n in want):
-        out.update(material_parameters(z, smr_c_um, sdc_pct, names=want))
+        out.update(material_parameters(z, smr_c_um, sdc_pct, names=want, offset=off))
     return {n: out[n] for n in want}
