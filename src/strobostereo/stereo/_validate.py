@@ -64,12 +64,16 @@ def noise_sigma(img: np.ndarray) -> float:
     Integer images are floored at the quantisation noise 1/√12 of one grey level. On strong
     fine texture (speckle) the estimate includes some texture, so it errs high (conservative).
     """
-    f = np.asarray(img, np.float32)
+    a = np.asarray(img)
+    h0, w0 = a.shape[:2]
+    if h0 * w0 > 200_000:  # the central quarter is plenty for one number and 4× cheaper
+        a = a[h0 // 4 : h0 - h0 // 4, w0 // 4 : w0 - w0 // 4]
+    f = a if a.dtype == np.uint8 else np.nan_to_num(a.astype(np.float32))
     k = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
-    r = cv2.filter2D(np.nan_to_num(f), cv2.CV_32F, k, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
+    r = cv2.filter2D(f, cv2.CV_32F, k, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
     h, w = r.shape
     s = float(np.sqrt(np.pi / 2.0) * np.abs(r).sum(dtype=np.float64) / (6.0 * h * w))
-    return max(s, 1.0 / np.sqrt(12.0)) if np.asarray(img).dtype.kind in "ui" else s
+    return max(s, 1.0 / np.sqrt(12.0)) if a.dtype.kind in "ui" else s
 
 
 def predicted_sigma_px(img: np.ndarray, window: int, noise: float | None = None) -> np.ndarray:
@@ -78,7 +82,8 @@ def predicted_sigma_px(img: np.ndarray, window: int, noise: float | None = None)
     SSSIG is the sum of squared horizontal intensity gradients over the subset. Used to mark
     textureless regions invalid instead of letting a matcher invent disparity there.
     """
-    f = np.nan_to_num(np.asarray(img, np.float32))
+    a = np.asarray(img)
+    f = a if a.dtype == np.uint8 else np.nan_to_num(a.astype(np.float32))
     gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=1, scale=0.5, borderType=cv2.BORDER_REFLECT)  # central diff
     sssig = cv2.boxFilter(gx * gx, cv2.CV_32F, (window, window), normalize=False, borderType=cv2.BORDER_REFLECT)
     n = noise_sigma(img) if noise is None else noise

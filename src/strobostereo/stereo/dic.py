@@ -460,11 +460,11 @@ def _grid_to_dense(g: np.ndarray, gxs, gys, H, W) -> np.ndarray:
     return _bilinear_separable(g.astype(np.float64), xs, ys).astype(np.float32)
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True)  # serial: memory-bound (see triangulate._triangulate_grid)
 def _bilinear_separable(g, xs, ys):
     ny, nx = g.shape
     out = np.empty((ys.size, xs.size))
-    for i in nb.prange(ys.size):
+    for i in range(ys.size):
         y = ys[i]
         for j in range(xs.size):
             x = xs[j]
@@ -487,12 +487,12 @@ def bilinear_at(g, x, y, nx, ny):
             + ty * ((1 - tx) * g[iy1, ix] + tx * g[iy1, ix1]))
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True)
 def bilinear_sample(g, mx, my):
     """``g`` sampled bilinearly at float maps (mx, my) (same shape); NaN-propagating, exact weights."""
     ny, nx = g.shape
     out = np.empty(mx.shape, np.float32)
-    for i in nb.prange(mx.shape[0]):
+    for i in range(mx.shape[0]):
         for j in range(mx.shape[1]):
             out[i, j] = bilinear_at(g, mx[i, j], my[i, j], nx, ny)
     return out

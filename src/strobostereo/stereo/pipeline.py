@@ -24,7 +24,7 @@ from strobostereo.core.errors import InputError
 from strobostereo.core.frames import FramePair
 from strobostereo.core.maps import DepthMap, PointCloud
 from strobostereo.stereo._validate import as_grey_float, check_pair
-from strobostereo.stereo.triangulate import left_pixels_in_rectified, reproject, sample_rectified
+from strobostereo.stereo.triangulate import GridTriangulator, left_pixels_in_rectified, reproject, sample_rectified
 
 MODES = ("fast", "precise", "quality")
 LOW_CONFIDENCE = 0.5  # a pixel below this confidence counts as low-confidence
@@ -128,8 +128,12 @@ def match(left, right, min_disparity: float = 0.0, max_disparity: float = 64.0, 
         disp = np.asarray(disp, np.float32)
         conf = np.asarray(conf, np.float32)
         sigma = np.full(disp.shape, np.nan, np.float32)
-    disp = np.where(in_view, disp, np.nan).astype(np.float32, copy=False)
-    conf = np.where(np.isfinite(disp), conf, 0.0).astype(np.float32, copy=False)
+    disp = np.asarray(disp, np.float32)
+    conf = np.asarray(conf, np.float32)
+    if not in_view.all():
+        disp = disp.copy() if not disp.flags.writeable else disp
+        disp[~in_view] = np.nan
+    conf = np.where(np.isfinite(disp), conf, np.float32(0.0))
     return MatchResult(
         disparity_px=disp, confidence=conf, sigma_px=sigma.astype(np.float32, copy=False),
         low_confidence_fraction=_low_conf_fraction(disp, conf, in_view), mode=mode,
@@ -143,15 +147,23 @@ class Reconstruction:
 
     ``depth`` is on the unrectified left image grid (mm; ``xyz_mm``, ``sigma_mm``, ``confidence``);
     ``cloud`` holds the measured points in the left camera frame (mm) with confidence and
-    ``sigma_mm`` (1-σ along the viewing ray); ``disparity`` is the :class:`MatchResult` on the
-    rectified grid; ``rectification`` the :class:`~strobostereo.calibration.rectify.Rectification`.
+    ``sigma_mm`` (1-σ along the viewing ray; NaN in fast mode) — built on first access;
+    ``disparity`` is the :class:`MatchResult` on the rectified grid; ``rectification`` the
+    :class:`~strobostereo.calibration.rectify.Rectification`.
     """
 
     depth: DepthMap
-    cloud: PointCloud
     disparity: MatchResult
     rectification: Rectification
     meta: dict = field(default_factory=dict)
+    _cloud_factory: object = field(default=None, repr=False, compare=False)
+    _cloud_cache: list = field(default_factory=list, repr=False, compare=False)
+
+    @property
+    def cloud(self) -> PointCloud:
+        if not self._cloud_cache:
+            self._cloud_cache.append(self._cloud_factory())
+        return self._cloud_cache[0]
 
     @property
     def low_confidence_fraction(self) -> float:
@@ -202,9 +214,11 @@ class StereoReconstructor:
             raise InputError("disparity range", "give both min and max disparity, or neither")
         # left pixel → rectified left position; per-pixel ray numerators R1ᵀ·(a, b, c) of Q
         self.mx, self.my = left_pixels_in_rectified(calib, self.rect)
+        self.tri = GridTriangulator(self.mx, self.my, self.rect)
         w, h = calib.image_size
         self.in_view_left = self._in_view(self.rect.map_left, w, h)
         self.in_view_right = self._in_view(self.rect.map_right, w, h)
+        self.in_view = self.in_view_left & self.in_view_right
 
     @staticmethod
     def _in_view(m, w, h) -> np.ndarray:
@@ -227,12 +241,12 @@ class StereoReconstructor:
         L, R = np.asarray(pair.left), np.asarray(pair.right)
         self.calib.check_image_size(L.shape, "left image")
         self.calib.check_image_size(R.shape, "right image")
-        in_view = self.in_view_left & self.in_view_right
+        in_view = self.in_view
         if self.mode == "fast" and L.dtype == np.uint8 and R.dtype == np.uint8 and L.ndim == 2 and R.ndim == 2:
             # uint8 straight through cv2.remap, as a plain OpenCV script would do
             rl = cv2.remap(L, *self.rect.map_left, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             rr = cv2.remap(R, *self.rect.map_right, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            return rl, rr, in_view
+            return rl, rr, in_view.copy()
         gl = as_grey_float("left image", L)
         gr = as_grey_float("right image", R)
         method = "linear" if self.mode == "fast" else "spline"
@@ -244,13 +258,18 @@ class StereoReconstructor:
 
         ``along`` is a disparity; ``across`` should be ~0 for a calibration that fits the images.
         """
-        fl = np.where(in_view, np.nan_to_num(rl), 0).astype(np.float32)
-        fr = np.where(in_view, np.nan_to_num(rr), 0).astype(np.float32)
-        # at half resolution (pyrDown low-passes first): 4× cheaper, still ~0.1 px on speckle
-        fl, fr = cv2.pyrDown(fl), cv2.pyrDown(fr)
+        if rl.dtype == np.uint8 and rr.dtype == np.uint8:  # out-of-view pixels are already 0
+            fl, fr = rl, rr
+        else:
+            fl = np.where(in_view, np.nan_to_num(rl), 0).astype(np.float32)
+            fr = np.where(in_view, np.nan_to_num(rr), 0).astype(np.float32)
+        # at quarter resolution (pyrDown low-passes first): 16× cheaper, ~0.3 px on speckle, enough
+        # for the ±search_px range and the 1 px row check (IC-GN refines any offset it follows)
+        fl = cv2.pyrDown(cv2.pyrDown(fl)).astype(np.float32)
+        fr = cv2.pyrDown(cv2.pyrDown(fr)).astype(np.float32)
         win = cv2.createHanningWindow(fl.shape[::-1], cv2.CV_32F)
         (sx, sy), _ = cv2.phaseCorrelate(fr, fl, win)  # left(x, y) ≈ right(x − sx, y − sy)
-        sx, sy = 2.0 * sx, 2.0 * sy
+        sx, sy = 4.0 * sx, 4.0 * sy
         return (float(sy), float(sx)) if self.rect.vertical else (float(sx), float(sy))
 
     def __call__(self, pair: FramePair) -> Reconstruction:
@@ -284,35 +303,34 @@ class StereoReconstructor:
         """Depth map on the unrectified left grid and point cloud (left camera frame) from ``res``."""
         exact = self.mode != "fast"
         d_left = sample_rectified(res.disparity_px, self.mx, self.my, exact)
-        xyz, dxyz = reproject(self.mx, self.my, d_left, self.rect)
         sig_d = sample_rectified(res.sigma_px, self.mx, self.my, exact) if exact else None
+        xyz, sigma_z = self.tri(d_left, sig_d)
         conf = sample_rectified(res.confidence, self.mx, self.my, exact)
         bad = ~np.isfinite(d_left)
-        xyz[bad] = np.nan
-        depth_mm = xyz[..., 2].astype(np.float32)
-        if sig_d is not None:
-            sigma_z = (np.abs(dxyz[..., 2]) * sig_d).astype(np.float32)
-        else:
-            sigma_z = np.full(depth_mm.shape, np.nan, np.float32)
-        conf = np.where(bad, 0.0, np.nan_to_num(conf)).astype(np.float32)
-        depth = DepthMap(depth_mm=depth_mm, xyz_mm=xyz.astype(np.float32), sigma_mm=sigma_z, confidence=conf,
+        depth_mm = xyz[..., 2]
+        np.nan_to_num(conf, copy=False)
+        conf[bad] = 0.0
+        depth = DepthMap(depth_mm=depth_mm, xyz_mm=xyz, sigma_mm=sigma_z, confidence=conf,
                          meta={"mode": self.mode, "frame": "left camera (unrectified grid)"})
-        if res.grid_disparity_px is not None:
-            # precise: the cloud holds the measured grid points only, triangulated without interpolation
-            gx, gy = np.meshgrid(res.grid_x, res.grid_y)
-            ok = np.isfinite(res.grid_disparity_px)
-            P, dP = reproject(gx[ok], gy[ok], res.grid_disparity_px[ok], self.rect)
-            sig = np.linalg.norm(dP, axis=-1) * res.grid_sigma_px[ok]
-            cloud = PointCloud(P, confidence=res.grid_confidence[ok].astype(np.float64), sigma_mm=sig,
-                               meta={"mode": self.mode, "grid_step_px": float(res.meta.get("step", 0) or 0)})
-        else:
+        mode, rect = self.mode, self.rect
+
+        def make_cloud() -> PointCloud:
+            if res.grid_disparity_px is not None:
+                # precise: the measured grid points only, triangulated without interpolation
+                gx, gy = np.meshgrid(res.grid_x, res.grid_y)
+                ok = np.isfinite(res.grid_disparity_px)
+                P, dP = reproject(gx[ok], gy[ok], res.grid_disparity_px[ok], rect)
+                sig = np.linalg.norm(dP, axis=-1) * res.grid_sigma_px[ok]
+                return PointCloud(P, confidence=res.grid_confidence[ok].astype(np.float64), sigma_mm=sig,
+                                  meta={"mode": mode, "grid_step_px": float(res.meta.get("step", 0) or 0)})
             ok = ~bad
             P = xyz[ok]
-            sig = np.full(P.shape[0], np.nan)
-            cloud = PointCloud(P, confidence=conf[ok].astype(np.float64), sigma_mm=sig, meta={"mode": self.mode})
-        return Reconstruction(depth=depth, cloud=cloud, disparity=res, rectification=self.rect,
-                              meta={"mode": self.mode, "min_disparity": res.min_disparity,
-                                    "max_disparity": res.max_disparity})
+            return PointCloud(P, confidence=conf[ok].astype(np.float64), sigma_mm=np.full(P.shape[0], np.nan),
+                              meta={"mode": mode})
+
+        return Reconstruction(depth=depth, disparity=res, rectification=rect,
+                              meta={"mode": mode, "min_disparity": res.min_disparity,
+                                    "max_disparity": res.max_disparity}, _cloud_factory=make_cloud)
 
 
 def _shift_rows(img: np.ndarray, k: int) -> np.ndarray:

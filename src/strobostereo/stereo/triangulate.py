@@ -15,6 +15,7 @@ full model, not Z = f·B/d alone. With a, b, c independent of d,
 from __future__ import annotations
 
 import cv2
+import numba as nb
 import numpy as np
 
 from strobostereo.calibration.rectify import Rectification
@@ -37,6 +38,56 @@ def reproject(x: np.ndarray, y: np.ndarray, d: np.ndarray, rect: Rectification
         dXr = -Xr * (Q[3, 2] / w)[..., None]
     R1t = rect.R1.T
     return Xr @ R1t.T, dXr @ R1t.T  # row-vector form of X_left = R1ᵀ X_rect
+
+
+@nb.njit(cache=True)  # serial: memory-bound, and thread start-up costs more than it saves on 2 cores
+def _triangulate_grid(d, rb, rd, w0, wd, sig_d, xyz, sig_z):
+    """X = (rb + d·rd) / (w0 + d·wd) per pixel; σ_Z = |∂Z/∂d|·σ_d (see module docstring)."""
+    h, w = d.shape
+    for i in range(h):
+        for j in range(w):
+            dv = d[i, j]
+            ww = w0[i, j] + dv * wd
+            if not np.isfinite(dv) or ww == 0.0:
+                xyz[i, j, 0] = np.nan
+                xyz[i, j, 1] = np.nan
+                xyz[i, j, 2] = np.nan
+                sig_z[i, j] = np.nan
+                continue
+            z = (rb[i, j, 2] + dv * rd[2]) / ww
+            xyz[i, j, 0] = (rb[i, j, 0] + dv * rd[0]) / ww
+            xyz[i, j, 1] = (rb[i, j, 1] + dv * rd[1]) / ww
+            xyz[i, j, 2] = z
+            # ∂Z/∂d = (rd_z − Z·wd) / w
+            sig_z[i, j] = abs((rd[2] - z * wd) / ww) * sig_d[i, j]
+
+
+class GridTriangulator:
+    """Triangulation of disparities sampled at fixed rectified positions (mx, my), per pixel.
+
+    Everything that does not depend on d is computed once: with h = Q·[x, y, d, 1]ᵀ =
+    b + d·q (q = Q[:, 2]), X_left = R1ᵀ(b₀:₃ + d·q₀:₃) / (b₃ + d·q₃).
+    """
+
+    def __init__(self, mx: np.ndarray, my: np.ndarray, rect: Rectification):
+        Q = rect.Q
+        x = mx.astype(np.float64)
+        y = my.astype(np.float64)
+        base = np.stack([Q[k, 0] * x + Q[k, 1] * y + Q[k, 3] for k in range(4)], axis=-1)
+        R1t = rect.R1.T
+        self.rb = np.ascontiguousarray(base[..., :3] @ R1t.T)
+        self.rd = R1t @ Q[:3, 2]
+        self.w0 = np.ascontiguousarray(base[..., 3])
+        self.wd = float(Q[3, 2])
+
+    def __call__(self, d: np.ndarray, sigma_d: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(H, W, 3) float32 points in the left frame (NaN where d is NaN) and σ_Z (mm)."""
+        h, w = d.shape
+        xyz = np.empty((h, w, 3), np.float32)
+        sz = np.empty((h, w), np.float32)
+        sd = np.full((h, w), np.nan, np.float32) if sigma_d is None else sigma_d
+        _triangulate_grid(d, self.rb, self.rd, self.w0, self.wd, sd, xyz, sz)
+        return xyz, sz
 
 
 def left_pixels_in_rectified(calib: StereoCalibration, rect: Rectification) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,112 @@
+"""Benchmark: fast mode (SGBM) reconstruction of 18 VGA pairs against a plain OpenCV script.
+
+    python benchmarks/stereo_fast.py [--repeats 5] [--pairs 18]
+
+Both sides get the same 18 uint8 640×480 pairs of a calibrated, slightly toed-in rig (tilted
+speckle planes, ray-traced with distortion; strobostereo.stereo.tests._synth) and the same SGBM
+settings (3-way, block 5, P1 = 8·b², P2 = 32·b², uniqueness 10, disp12MaxDiff 1, speckle 100/2).
+
+* ``plain cv2``: cv2.remap (linear) of both views with the precomputed rectification maps,
+  StereoSGBM.compute, cv2.reprojectImageTo3D — points on the *rectified* grid, no checks.
+* ``strobostereo fast``: StereoReconstructor(calib, "fast") — the same remap and SGBM, plus the
+  textureless-region test, the row-offset check of the rectified pair, the depth map and xyz on
+  the *unrectified* left grid (through the calibrated model) and the point cloud.
+
+Set-up that depends only on the calibration (maps, matcher) is done once, outside the timing, for
+both. The runs are interleaved; the best of ``--repeats`` is reported, and the accuracy of both
+against the true depth is printed too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "src"))
+
+from strobostereo.calibration.rectify import rectify_stereo  # noqa: E402
+from strobostereo.core import FramePair  # noqa: E402
+from strobostereo.stereo import StereoReconstructor  # noqa: E402
+from strobostereo.stereo.sgbm import sgbm_matcher  # noqa: E402
+from strobostereo.stereo.tests._synth import make_rig, render_plane  # noqa: E402
+
+
+def to8(a):
+    return np.clip(a * 230 + 10, 0, 255).astype(np.uint8)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--pairs", type=int, default=18)
+    a = ap.parse_args(argv)
+    cal = make_rig(size=(640, 480), f=1200.0, baseline=40.0)
+    pairs, truths = [], []
+    for k in range(a.pairs):
+        L, R, Z = render_plane(cal, z0=300.0 + 4 * k, tilt=(0.04 * np.cos(k), 0.04 * np.sin(k)), tex_mm=0.22,
+                               seed=10 + k, noise=0.01)
+        pairs.append(FramePair(to8(L), to8(R), index=k))
+        truths.append(Z)
+    rc = StereoReconstructor(cal, "fast", depth_range_mm=(270, 400))
+    d0, d1 = rc.min_disparity, rc.max_disparity
+    rect = rectify_stereo(cal)
+    sg = sgbm_matcher(d0, d1, 5)
+    (ml1, ml2), (mr1, mr2) = rect.map_left, rect.map_right
+
+    def plain():
+        out = []
+        for p in pairs:
+            rl = cv2.remap(p.left, ml1, ml2, cv2.INTER_LINEAR)
+            rr = cv2.remap(p.right, mr1, mr2, cv2.INTER_LINEAR)
+            disp = sg.compute(rl, rr).astype(np.float32) / 16.0
+            out.append(cv2.reprojectImageTo3D(disp, rect.Q))
+        return out
+
+    def ours():
+        return [rc(p) for p in pairs]
+
+    ours()
+    plain()  # warm-up (numba, OpenCV allocations)
+    t_ours, t_plain = [], []
+    for _ in range(a.repeats):
+        t = time.perf_counter()
+        recs = ours()
+        t_ours.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        pts = plain()
+        t_plain.append(time.perf_counter() - t)
+    # accuracy (median |ΔZ| on each side's own valid pixels)
+    e_ours = np.concatenate([(r.depth.depth_mm - Z)[np.isfinite(r.depth.depth_mm)] for r, Z in zip(recs, truths)])
+    valid_ours = np.mean([np.isfinite(r.depth.depth_mm).mean() for r in recs])
+    # the plain script's points live on the rectified grid: compare Z with the true depth along the
+    # same rays, i.e. rectified left pixel → left camera frame → true plane depth
+    e_plain = []
+    for P, Z, rcal in zip(pts, truths, [cal] * len(pts)):
+        disp_ok = np.isfinite(P[..., 2]) & (np.abs(P[..., 2]) < 1e4)
+        Xl = P[disp_ok] @ rect.R1  # rectified → left frame (row vectors: X_l = R1ᵀ X_r)
+        uv = rcal.left.project(Xl)
+        ui, vi = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+        ins = (ui >= 0) & (vi >= 0) & (ui < 640) & (vi < 480)
+        e_plain.append(Xl[ins, 2] - Z[vi[ins], ui[ins]])
+    e_plain = np.concatenate(e_plain)
+    bo, bp = min(t_ours), min(t_plain)
+    rows = [
+        ("strobostereo fast (rectify+SGBM+checks+unrectified depth+cloud)", bo, valid_ours, np.median(np.abs(e_ours))),
+        ("plain cv2 (remap+SGBM_3WAY+reprojectImageTo3D)", bp, float("nan"), np.median(np.abs(e_plain))),
+    ]
+    print(f"{a.pairs} VGA pairs, best of {a.repeats}, search {d0:.1f}..{d1:.1f} px")
+    print(f"{'method':68s} {'total s':>8s} {'valid':>6s} {'med |dZ| mm':>12s}")
+    for name, t, v, e in rows:
+        print(f"{name:68s} {t:8.3f} {v:6.2f} {e:12.4f}")
+    print(f"ratio ours / plain = {bo / bp:.3f}  (target ≤ 1.1; absolute target ≤ 0.3 s total)")
+    print(f"all runs (s): ours {['%.3f' % x for x in t_ours]}, plain {['%.3f' % x for x in t_plain]}")
+
+
+if __name__ == "__main__":
+    main()
