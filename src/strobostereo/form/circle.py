@@ -119,7 +119,7 @@ def fit_lsci(xy, what: str = "points") -> tuple[np.ndarray, float]:
         _, J = fun(p[:2])
         return np.c_[J, -np.ones(len(q))]
 
-    sol = least_squares(res, np.r_[c0 - m, r0], jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    sol = least_squares(res, np.r_[c0 - m, r0], jac=jac, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
     c = sol.x[:2]
     # LM stops early on flat objectives (short arcs); finish with variable-projection Gauss–Newton
     # on r = mean(d), which converges quadratically from here (Gander et al. 1994 §3.2).

@@ -163,14 +163,23 @@ def _to_world(o, Q, a):
 def _fit_ls_frame(p):
     fun = _dist_jac(p)
     d0, _ = fun(np.zeros(4))
+    cache = {}
+
+    def dj(x):  # LM asks for residuals and Jacobian at the same x: compute them once
+        key = x[:4].tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = fun(x[:4])
+        return cache[key]
 
     def res(x):
-        return fun(x[:4])[0] - x[4]
+        return dj(x)[0] - x[4]
 
     def jac(x):
-        return np.c_[fun(x[:4])[1], -np.ones(len(p))]
+        return np.c_[dj(x)[1], -np.ones(len(p))]
 
-    sol = least_squares(res, np.r_[np.zeros(4), d0.mean()], jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    # LM to the basin (tolerances loose: the Gauss–Newton polish below finishes to rounding)
+    sol = least_squares(res, np.r_[np.zeros(4), d0.mean()], jac=jac, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
     a = sol.x[:4]
     for _ in range(50):  # variable-projection Gauss–Newton polish (r = mean distance)
         d, J = fun(a)
@@ -194,7 +203,7 @@ def fit_lscy(xyz, what: str = "points") -> tuple[np.ndarray, np.ndarray, float]:
     return P, D, r
 
 
-def reference_cylinder(xyz, reference: str = "MZCY", what: str = "points") -> ReferenceCylinder:
+def reference_cylinder(xyz, reference: str = "MZCY", what: str = "points", _start=None) -> ReferenceCylinder:
     """Fit one ISO 12180-1 reference cylinder (LSCY, MZCY, MCCY, MICY) and evaluate CYLt/p/v/q.
 
     MZCY/MCCY/MICY: sequential LP on the exact point-to-axis distances with an active-set polish
@@ -203,7 +212,7 @@ def reference_cylinder(xyz, reference: str = "MZCY", what: str = "points") -> Re
     if reference not in REFERENCES:
         raise InputError("reference", f"must be one of {', '.join(REFERENCES)}, got {reference!r}")
     xyz = check_points_3d(xyz, what, _MIN_POINTS[reference])
-    o, Q, p, a, r_ls, fun = _ls_start(xyz, what)
+    o, Q, p, a, r_ls, fun = _ls_start(xyz, what) if _start is None else _start  # _start: LSCY, if known
     outer = inner = np.zeros(0, int)
     certified = None
     if reference == "LSCY":
@@ -279,8 +288,8 @@ def sections(xyz, axis_point_mm, axis_direction, groups=None, mz: bool = True, w
     for k, g in enumerate(groups):
         name = f"{what}: section {k}"
         c, r = fit_lsci(uv[g], name)
-        rt_ls = reference_circle(uv[g], "LSCI", name).RONt_um
-        rt_mz = reference_circle(uv[g], "MZCI", name).RONt_um if (mz and len(g) >= 4) else None
+        rt_ls = reference_circle(uv[g], "LSCI", name, _ls=(c, r)).RONt_um
+        rt_mz = reference_circle(uv[g], "MZCI", name, _ls=(c, r)).RONt_um if (mz and len(g) >= 4) else None
         tm = float(t[g].mean())
         out.append(Section(axial_mm=tm, n_points=len(g), centre_mm=P + tm * D + c[0] * e1 + c[1] * e2,
                            diameter_mm=2.0 * r, RONt_LSCI_um=rt_ls, RONt_MZCI_um=rt_mz))
@@ -340,7 +349,8 @@ def cylindricity(xyz, references=REFERENCES, upr: float | None = None, groups=No
     ``"STRt_MZLI_um"``.
     """
     xyz = check_points_3d(xyz, what, 5)
-    P, D, _ = fit_lscy(xyz, what)
+    start = _ls_start(xyz, what)
+    P, D = _to_world(start[0], start[1], start[3])
     t = (xyz - P) @ D
     groups = split_sections(t) if groups is None else groups
     if upr is not None:
@@ -354,8 +364,9 @@ def cylindricity(xyz, references=REFERENCES, upr: float | None = None, groups=No
         sizes = np.cumsum([0] + [len(x) for x in parts])
         groups = [np.arange(sizes[i], sizes[i + 1]) for i in range(len(parts))]
         xyz = np.vstack(parts)
-    refs = {ref: reference_cylinder(xyz, ref, what) for ref in references}
-    ls = refs.get("LSCY") or reference_cylinder(xyz, "LSCY", what)
+        start = _ls_start(xyz, what)
+    refs = {ref: reference_cylinder(xyz, ref, what, _start=start) for ref in references}
+    ls = refs.get("LSCY") or reference_cylinder(xyz, "LSCY", what, _start=start)
     secs = sections(xyz, ls.axis_point_mm, ls.axis_direction, groups=groups, what=what)
     diam = np.array([s.diameter_mm for s in secs])
     out = {"references": refs, "sections": secs,
