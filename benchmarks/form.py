@@ -150,11 +150,11 @@ def main():
 
     print("objective (minimised, µm): MZ zone width; MC outer radius; MI minus inner radius. "
           "peer − ours > 0: the peer's reference is worse (not optimal).\n")
-    hdr = ("case", "peer", "ours s", "peer s", "time ratio ours/peer", "ours objective µm", "peer − ours µm", "certified")
+    hdr = ("case", "peer", "ours s", "peer s", "time ratio ours/peer", "ours objective µm", "peer objective µm", "peer − ours µm", "certified")
     print(" | ".join(hdr))
     print(" | ".join("---" for _ in hdr))
     for case, peer, tu, vu, tp, vp, cert in rows:
-        print(f"{case} | {peer} | {tu:.4f} | {tp:.4f} | {tu / tp:.3g} | {vu:.6f} | {vp - vu:+.2e} | {cert}")
+        print(f"{case} | {peer} | {tu:.4f} | {tp:.4f} | {tu / tp:.3g} | {vu:.6f} | {vp:.6f} | {vp - vu:+.2e} | {cert}")
 
 
 if __name__ == "__main__":
