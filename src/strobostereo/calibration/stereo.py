@@ -6,8 +6,8 @@ refined jointly from those intrinsics (``cv2.stereoCalibrateExtended`` with
 ``CALIB_USE_INTRINSIC_GUESS``); a cold joint start converges badly (shared/NOTES.md).
 
 Standard errors (:func:`joint_standard_errors`) come from our own Jacobian of the stacked
-left+right reprojection residuals at the joint solution (central differences through
-``cv2.projectPoints``), over every free parameter: both cameras' intrinsics, the left→right
+left+right reprojection residuals at the joint solution (analytic, from the derivatives of
+``cv2.projectPoints`` and ``cv2.composeRT``), over every free parameter: both cameras' intrinsics, the left→right
 rotation vector and translation, and every board pose. ``cov = s² (JᵀJ)⁻¹`` with
 ``s² = SSR / (m − n)`` (Gauss–Markov; Hartley & Zisserman §5.2.3). ``stereoCalibrateExtended``
 gives no standard deviations, so this is the only route covering R and T.
@@ -49,7 +49,7 @@ FIX_FLAGS = {
     "intrinsics": cv2.CALIB_FIX_INTRINSIC,       # stereo solve only: keep per-camera results
 }
 _STEREO_ONLY = cv2.CALIB_SAME_FOCAL_LENGTH | cv2.CALIB_FIX_INTRINSIC
-_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-9)
 MIN_VIEWS = 3
 
 
@@ -414,100 +414,164 @@ def _free_mask(flags: int, nd: int) -> tuple[np.ndarray, bool]:
     return free, tied
 
 
+def _param_map(flags: int, nd: int, calib: StereoCalibration, n_views: int) -> np.ndarray:
+    """Matrix M with d(full parameters) = M · d(free parameters).
+
+    Full layout: [left fx fy cx cy d.. | right fx fy cx cy d.. | rvec(3) | T(3) | per view rvec, tvec];
+    ties: CALIB_FIX_ASPECT_RATIO (fy = fx · fy0/fx0) and CALIB_SAME_FOCAL_LENGTH (right f = left f).
+    """
+    free, tied = _free_mask(flags, nd)
+    same_f = bool(flags & cv2.CALIB_SAME_FOCAL_LENGTH) and not flags & cv2.CALIB_FIX_INTRINSIC
+    nc = 4 + nd
+    ratio_l = calib.left.fy / calib.left.fx
+    n_full = 2 * nc + 6 + 6 * n_views
+    cols = []
+
+    def unit(*pairs):
+        c = np.zeros(n_full)
+        for i, w in pairs:
+            c[i] = w
+        return c
+
+    for side in (0, 1):
+        o = side * nc
+        for k in np.flatnonzero(free):
+            if side == 1 and same_f and k < 2:
+                continue  # right focal lengths follow the left ones
+            pairs = [(o + k, 1.0)]
+            if k == 0 and tied:
+                ratio = ratio_l if side == 0 else calib.right.fy / calib.right.fx
+                pairs.append((o + 1, ratio))
+            if side == 0 and same_f and k < 2:
+                pairs += [(nc + i, w) for i, w in pairs if i < 2]
+            cols.append(unit(*pairs))
+    for i in range(2 * nc, n_full):  # rig and board poses are always free
+        cols.append(unit((i, 1.0)))
+    return np.array(cols).T
+
+
+def _full_jacobian(views: Sequence[ViewData], calib: StereoCalibration) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals (detected − projected, both cameras) and their analytic Jacobian at ``calib``.
+
+    Uses the derivatives of ``cv2.projectPoints`` and, for the right camera, of
+    ``cv2.composeRT`` (board → left → right: r3 = r(R·R_b), t3 = R·t_b + T).
+    """
+    nd = calib.left.dist_coeffs.size
+    nc = 4 + nd
+    rv = cv2.Rodrigues(calib.R)[0].ravel()
+    T = calib.T.reshape(3, 1)
+    n_full = 2 * nc + 6 + 6 * len(views)
+    res, rows = [], []
+    for i, v in enumerate(views):
+        obj = v.object_mm.reshape(-1, 1, 3)
+        n = 2 * len(obj)
+        jl = np.zeros((n, n_full))
+        jr = np.zeros((n, n_full))
+        pc = 2 * nc + 6 + 6 * i  # this view's pose columns
+        ul, Jl = cv2.projectPoints(obj, v.rvec, v.tvec, calib.left.camera_matrix, calib.left.dist_coeffs)
+        # projectPoints columns: r(3) t(3) fx fy cx cy dist(nd)
+        jl[:, pc:pc + 6] = Jl[:, :6]
+        jl[:, 0:nc] = Jl[:, 6:6 + nc]
+        r3, t3, dr3dr1, dr3dt1, dr3dr2, dr3dt2, dt3dr1, dt3dt1, dt3dr2, dt3dt2 = cv2.composeRT(
+            v.rvec.reshape(3, 1), v.tvec.reshape(3, 1), rv.reshape(3, 1), T)
+        ur, Jr = cv2.projectPoints(obj, r3, t3, calib.right.camera_matrix, calib.right.dist_coeffs)
+        Jr3, Jt3 = Jr[:, :3], Jr[:, 3:6]
+        jr[:, pc:pc + 3] = Jr3 @ dr3dr1 + Jt3 @ dt3dr1
+        jr[:, pc + 3:pc + 6] = Jr3 @ dr3dt1 + Jt3 @ dt3dt1
+        jr[:, 2 * nc:2 * nc + 3] = Jr3 @ dr3dr2 + Jt3 @ dt3dr2
+        jr[:, 2 * nc + 3:2 * nc + 6] = Jr3 @ dr3dt2 + Jt3 @ dt3dt2
+        jr[:, nc:2 * nc] = Jr[:, 6:6 + nc]
+        res += [(v.left_px - ul.reshape(-1, 2)).ravel(), (v.right_px - ur.reshape(-1, 2)).ravel()]
+        rows += [-jl, -jr]  # residual = detected − projected
+    return np.concatenate(res), np.vstack(rows)
+
+
 def joint_standard_errors(views: Sequence[ViewData], calib: StereoCalibration, flags: int,
                           model: str = "brown") -> dict:
     """One-sigma standard errors of every free parameter from the joint Jacobian.
 
-    Structure (fixed parameters get 0)::
+    ``cov = s² (JᵀJ)⁻¹`` over the free parameters (both cameras' intrinsics, rotation vector,
+    T, every board pose) with ``s² = SSR / (m − n)`` (Hartley & Zisserman §5.2.3). Structure
+    (fixed parameters get 0)::
 
         {"left":  {"fx", "fy", "cx", "cy", "dist_coeffs": [..]},
          "right": {... same ...},
          "rvec_deg": [3],   # left→right rotation vector, degrees
          "T_mm": [3],
-         "sigma_px": s}     # residual standard deviation, sqrt(SSR / (m − n))
+         "sigma_px": s}     # residual standard deviation per coordinate
     """
+    with _one_blas_thread():
+        return _joint_standard_errors(views, calib, flags)
+
+
+def _one_blas_thread():
+    # Small dense algebra (≈3000×100): OpenBLAS's thread pool made pinv ~100× slower on a
+    # loaded 2-core machine (1.2 s against 0.01 s), so run it single-threaded.
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - optional speed-up
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def _joint_standard_errors(views, calib, flags) -> dict:
     nd = calib.left.dist_coeffs.size
-    free_cam, tied = _free_mask(flags, nd)
-    same_f = bool(flags & cv2.CALIB_SAME_FOCAL_LENGTH) and not flags & cv2.CALIB_FIX_INTRINSIC
-
-    def cam_vec(c: CameraModel):
-        return np.r_[c.fx, c.fy, c.cx, c.cy, c.dist_coeffs]
-
-    base_l, base_r = cam_vec(calib.left), cam_vec(calib.right)
-    ratio_l, ratio_r = base_l[1] / base_l[0], base_r[1] / base_r[0]
-    rv0 = cv2.Rodrigues(calib.R)[0].ravel()
-    # parameter vector: [free left cam | free right cam | rvec | T | per view rvec,tvec]
-    idx_l = np.flatnonzero(free_cam)
-    idx_r = np.flatnonzero(free_cam) if not same_f else np.flatnonzero(free_cam & (np.arange(4 + nd) >= 2))
-    p0 = np.concatenate([base_l[idx_l], base_r[idx_r], rv0, calib.T] +
-                        [np.r_[v.rvec, v.tvec] for v in views])
-    nl, nr = len(idx_l), len(idx_r)
-
-    def unpack(p):
-        cl, cr = base_l.copy(), base_r.copy()
-        cl[idx_l] = p[:nl]
-        cr[idx_r] = p[nl:nl + nr]
-        if tied:
-            cl[1] = cl[0] * ratio_l
-            cr[1] = cr[0] * ratio_r
-        if same_f:
-            cr[0], cr[1] = cl[0], cl[1]  # CALIB_SAME_FOCAL_LENGTH: fx2 = fx1, fy2 = fy1
-        o = nl + nr
-        return cl, cr, p[o:o + 3], p[o + 3:o + 6], p[o + 6:]
-
-    def residuals(p):
-        cl, cr, rv, T, poses = unpack(p)
-        Kl = np.array([[cl[0], 0, cl[2]], [0, cl[1], cl[3]], [0, 0, 1]])
-        Kr = np.array([[cr[0], 0, cr[2]], [0, cr[1], cr[3]], [0, 0, 1]])
-        R = cv2.Rodrigues(rv)[0]
-        out = []
-        for i, v in enumerate(views):
-            r_b, t_b = poses[6 * i:6 * i + 3], poses[6 * i + 3:6 * i + 6]
-            ul, _ = cv2.projectPoints(v.object_mm.reshape(-1, 1, 3), r_b, t_b, Kl, cl[4:])
-            Rb = cv2.Rodrigues(r_b)[0]
-            ur, _ = cv2.projectPoints(v.object_mm.reshape(-1, 1, 3), cv2.Rodrigues(R @ Rb)[0], R @ t_b + T, Kr, cr[4:])
-            out.append((v.left_px - ul.reshape(-1, 2)).ravel())
-            out.append((v.right_px - ur.reshape(-1, 2)).ravel())
-        return np.concatenate(out)
-
-    r0 = residuals(p0)
-    J = np.empty((r0.size, p0.size))
-    for j in range(p0.size):
-        h = 1e-6 * max(1.0, abs(p0[j]))
-        pp, pm = p0.copy(), p0.copy()
-        pp[j] += h
-        pm[j] -= h
-        J[:, j] = (residuals(pp) - residuals(pm)) / (2 * h)
-    dof = max(r0.size - p0.size, 1)
+    nc = 4 + nd
+    r0, J_full = _full_jacobian(views, calib)
+    M = _param_map(flags, nd, calib, len(views))
+    J = J_full @ M
+    dof = max(r0.size - J.shape[1], 1)
     s2 = float(r0 @ r0) / dof
     # Column scaling keeps JᵀJ well conditioned (focal lengths ~1e3 beside k3 ~1e-1).
     scale = np.linalg.norm(J, axis=0)
     scale[scale == 0] = 1.0
     Js = J / scale
-    cov = np.linalg.pinv(Js.T @ Js) / np.outer(scale, scale) * s2
-    sig = np.sqrt(np.clip(np.diag(cov), 0, None))
-
-    def cam_sigma(idx, offset):
-        s = np.zeros(4 + nd)
-        s[idx] = sig[offset:offset + len(idx)]
-        return s
-
-    sl = cam_sigma(idx_l, 0)
-    sr = cam_sigma(idx_r, nl)
-    if tied:
-        sl[1], sr[1] = sl[0] * ratio_l, sr[0] * ratio_r
-    if same_f:
-        sr[0], sr[1] = sl[0], sl[1]
-    o = nl + nr
+    cov_free = np.linalg.pinv(Js.T @ Js) / np.outer(scale, scale) * s2
+    cov_full = M @ cov_free @ M.T  # tied parameters inherit their sigma
+    sig = np.sqrt(np.clip(np.diag(cov_full), 0, None))
 
     def as_dict(s):
         return {"fx": float(s[0]), "fy": float(s[1]), "cx": float(s[2]), "cy": float(s[3]),
                 "dist_coeffs": [float(x) for x in s[4:]]}
 
-    return {"left": as_dict(sl), "right": as_dict(sr),
+    o = 2 * nc
+    return {"left": as_dict(sig[:nc]), "right": as_dict(sig[nc:o]),
             "rvec_deg": [float(np.degrees(x)) for x in sig[o:o + 3]],
             "T_mm": [float(x) for x in sig[o + 3:o + 6]],
             "sigma_px": float(np.sqrt(s2))}
+
+
+def numeric_jacobian(views: Sequence[ViewData], calib: StereoCalibration, step: float = 1e-6) -> np.ndarray:
+    """Central-difference counterpart of :func:`_full_jacobian` (for cross-checking it)."""
+    nd = calib.left.dist_coeffs.size
+    nc = 4 + nd
+    p0 = np.concatenate([np.r_[calib.left.fx, calib.left.fy, calib.left.cx, calib.left.cy, calib.left.dist_coeffs],
+                         np.r_[calib.right.fx, calib.right.fy, calib.right.cx, calib.right.cy, calib.right.dist_coeffs],
+                         cv2.Rodrigues(calib.R)[0].ravel(), calib.T] + [np.r_[v.rvec, v.tvec] for v in views])
+
+    def resid(p):
+        def cam(c):
+            return CameraModel(np.array([[c[0], 0, c[2]], [0, c[1], c[3]], [0, 0, 1]]), c[4:], calib.image_size)
+
+        left, right = cam(p[:nc]), cam(p[nc:2 * nc])
+        R, T = cv2.Rodrigues(p[2 * nc:2 * nc + 3])[0], p[2 * nc + 3:2 * nc + 6]
+        out = []
+        for i, v in enumerate(views):
+            q = p[2 * nc + 6 + 6 * i:2 * nc + 12 + 6 * i]
+            ul, ur = _project_pair(v.object_mm, q[:3], q[3:], left, right, R, T)
+            out += [(v.left_px - ul).ravel(), (v.right_px - ur).ravel()]
+        return np.concatenate(out)
+
+    J = np.empty((resid(p0).size, p0.size))
+    for j in range(p0.size):
+        h = step * max(1.0, abs(p0[j]))
+        pp, pm = p0.copy(), p0.copy()
+        pp[j] += h
+        pm[j] -= h
+        J[:, j] = (resid(pp) - resid(pm)) / (2 * h)
+    return J
 
 
 # --- one call -----------------------------------------------------------------------------

@@ -201,3 +201,29 @@ def test_pairing_patterns_and_errors(tmp_path, vendored_data):
         pair_images(src, left="left*.jpg")
     with pytest.raises(InputError, match="no left/right image pairs"):
         pair_images(tmp_path)
+
+
+def test_analytic_jacobian_matches_central_differences():
+    from strobostereo.calibration.stereo import _full_jacobian, numeric_jacobian
+
+    board = Board("chessboard", 5, 4, 20.0)
+    left, right, R, T = default_rig(dist=[-0.1, 0.05, 0.001, -0.0005, 0.01])
+    rng = np.random.default_rng(9)
+    dets = synthetic_detections(board, left, right, R, T, visible_poses(board, left, right, R, T, 3, rng), 0.2, rng)
+    views, _ = build_views(dets, board)
+    calib, _ = solve_stereo(views, left.image_size)
+    _, Ja = _full_jacobian(views, calib)
+    Jn = numeric_jacobian(views, calib)
+    scale = np.abs(Jn).max(axis=0) + 1e-12
+    assert np.max(np.abs(Ja - Jn) / scale) < 1e-4
+
+
+def test_standard_errors_with_tied_focal_lengths():
+    board = Board("chessboard", 9, 6, 20.0)
+    left, right, R, T = default_rig()
+    rng = np.random.default_rng(10)
+    dets = synthetic_detections(board, left, right, R, T, visible_poses(board, left, right, R, T, 6, rng), 0.1, rng)
+    c = calibrate(dets, left.image_size, board, fix=["aspect", "same-focal"]).calibration
+    se = c.std_errors
+    assert c.right.fx == pytest.approx(c.left.fx) and se["right"]["fx"] == pytest.approx(se["left"]["fx"])
+    assert se["left"]["fy"] == pytest.approx(se["left"]["fx"] * c.left.fy / c.left.fx)
