@@ -223,7 +223,8 @@ def test_reference_circle_properties(n, R, rel, cx, cy, seed):
         assert res[ref].certified, ref
     import trimesh.nsphere
 
-    # trimesh checks 3-point (Voronoi-vertex) circles only, so it can miss a 2-point optimum:
+    # trimesh centres on furthest-site Voronoi vertices (3-point circles), so it can miss a
+    # 2-point (diametral) optimum, which lies on a Voronoi edge:
     # ours must never be larger
     _, r_peer = trimesh.nsphere.minimum_nsphere(xy)
     assert res["MCCI"].radius_mm <= r_peer + 1e-12 * R
