@@ -30,7 +30,9 @@ from strobostereo.devices.spindle import VirtualSpindle
 
 FIRMWARE_ID = "strobostereo-fw"
 MAX_TABLE = 4096
-FIRE_LATENCY_S = 1.0e-6  # compare-match to output edge, as on the Teensy (hardware, < 1 µs)
+# Compare match to output edge: the i.MX RT ENC compare is synchronous to its 150 MHz IPBus clock,
+# a few cycles plus the output driver; ~50 ns is 0.14 counts at 20 000 rpm with 8192 counts/rev.
+FIRE_LATENCY_S = 50e-9
 
 #: A trigger output: called with (camera trigger time s, angle of the LED flash deg, pulse µs).
 Output = Callable[[float, float, float], None]

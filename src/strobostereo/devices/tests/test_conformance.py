@@ -258,3 +258,38 @@ def test_spindle_rejects_bad_rpm():
     for bad in (0, -1, float("nan")):
         with pytest.raises(InputError, match="rpm"):
             VirtualSpindle(rpm=bad)
+
+
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(rpm=st.floats(30, 20000), n=st.integers(2, 36), lines=st.sampled_from([500, 1024, 2048, 5000]),
+       decoding=st.sampled_from([1, 2, 4]), ripple=st.floats(0, 3), jitter=st.floats(0, 0.45))
+def test_fire_counts_follow_the_plan(rpm, n, lines, decoding, ripple, jitter):
+    """Planner → emulated firmware → serial client: every flash within one count of its plan slot."""
+    from strobostereo.devices.acquisition import plan_from_schedule
+    from hypothesis import assume
+
+    from strobostereo.strobe import Encoder as Enc, InfeasiblePlan, plan_schedule
+
+    cpr = lines * decoding
+    try:
+        sch = plan_schedule(rpm=rpm, images_per_rev=n, encoder=Enc(lines=lines, decoding=decoding), camera_fps=60)
+    except InfeasiblePlan:
+        assume(False)
+    plan = plan_from_schedule(sch)
+    emu = FirmwareEmulator(VirtualSpindle(rpm, cpr, ripple_pct=ripple, ripple_hz=5, index_jitter_counts=jitter))
+    ctrl = SerialStrobeController(emu.port)
+    try:
+        r0 = plan.flashes[0].revolution
+        ctrl.arm([FlashCommand(f.revolution - r0, f.encoder_count, f.plan_index, f.lead_counts) for f in plan.flashes],
+                 pulse_width_us=plan.pulse_width_us)
+        evs = _drain(ctrl, timeout=30)
+    finally:
+        ctrl.close()
+        emu.close()
+    assert len(evs) == len(plan.flashes)
+    for e, f in zip(evs, plan.flashes):
+        got = (e.revolution + r0) * cpr + e.encoder_count
+        assert abs(got - (f.revolution * cpr + f.encoder_count)) <= 1
