@@ -32,6 +32,7 @@ from strobostereo.form.cylinder import (
     check_points_3d,
     cylindricity,
     fit_lscy,
+    generatrix_straightness,
     median_line_straightness,
     reference_cylinder,
     sections,
@@ -43,7 +44,7 @@ from strobostereo.form.summary import circle_parameters, cylinder_parameters
 __all__ = [
     "CIRCLE_REFERENCES", "CYLINDER_REFERENCES", "ReferenceCircle", "ReferenceCylinder", "Section",
     "certify", "check_points_2d", "check_points_3d", "circle_parameters", "cylinder_parameters",
-    "cylindricity", "filter_closed_profile", "fit_lscy", "fit_lsci", "gaussian_upr_transmission",
+    "cylindricity", "filter_closed_profile", "fit_lscy", "fit_lsci", "generatrix_straightness", "gaussian_upr_transmission",
     "kasa_circle", "median_line_straightness", "reference_circle", "reference_cylinder", "roundness",
     "sections", "split_sections", "upr_filter", "ReferenceLine", "reference_line", "straightness",
 ]

@@ -327,6 +327,48 @@ def median_line_straightness(centres_mm) -> dict[str, float]:
     return out
 
 
+def generatrix_straightness(xyz, axis_point_mm, axis_direction, groups, what: str = "points") -> dict | None:
+    """Straightness of the generatrix lines (ISO 12180-1 §3.4 / ISO 12780-1, MZLI per line).
+
+    Needs a bird-cage grid: every section has the same number of points at the same angular
+    positions about the axis (within a quarter of the spacing). Generatrix ``j`` is then the
+    profile (axial position, distance from the axis) of point ``j`` of every section. Returns
+    ``{"STRt_generatrix_max_um", "STRt_generatrix_mean_um", "n_generatrices"}``, or ``None`` when the
+    points do not form such a grid or there are fewer than 3 sections.
+    """
+    from strobostereo.form.straightness import reference_line
+
+    if groups is None or len(groups) < 3:
+        return None
+    sizes = {len(g) for g in groups}
+    if len(sizes) != 1:
+        return None
+    m = sizes.pop()
+    D = np.asarray(axis_direction, float)
+    P = np.asarray(axis_point_mm, float)
+    e1, e2 = _basis(D)
+    rows_t, rows_r, ang0 = [], [], None
+    for g in groups:
+        q = np.asarray(xyz, float)[g] - P
+        a = np.mod(np.arctan2(q @ e2, q @ e1), 2 * np.pi)
+        o = np.argsort(a)
+        a = a[o]
+        if ang0 is None:
+            ang0 = a
+        # same angular grid as the first section (cyclic shift allowed for the seam)
+        diff = np.abs(np.angle(np.exp(1j * (a - ang0))))
+        if diff.max() > 0.25 * 2 * np.pi / m:
+            return None
+        t = q[o] @ D
+        rows_t.append(t)
+        rows_r.append(np.linalg.norm(q[o] - np.outer(t, D), axis=1))
+    T, R = np.array(rows_t), np.array(rows_r)  # (sections, m)
+    strt = np.array([reference_line(np.c_[T[:, j], R[:, j]], "MZLI", f"{what}: generatrix {j}").STRt_um
+                     for j in range(m)])
+    return {"STRt_generatrix_max_um": float(strt.max()), "STRt_generatrix_mean_um": float(strt.mean()),
+            "n_generatrices": int(m)}
+
+
 def cylindricity(xyz, references=REFERENCES, upr: float | None = None, groups=None, what: str = "points") -> dict:
     """Cylindricity about every requested reference, per-section diameters and roundness,
     diameter variation and median-line straightness.
@@ -346,7 +388,8 @@ def cylindricity(xyz, references=REFERENCES, upr: float | None = None, groups=No
     dict with keys ``"references"`` (name → :class:`ReferenceCylinder`), ``"sections"``
     (list of :class:`Section`), ``"diameter_variation_um"``, ``"taper_um_per_mm"`` (least-squares
     slope of the section diameters along the axis; with ≥ 2 sections), ``"STRt_LSLI_um"``,
-    ``"STRt_MZLI_um"``.
+    ``"STRt_MZLI_um"`` and, for bird-cage grids, ``"STRt_generatrix_max_um"``,
+    ``"STRt_generatrix_mean_um"``, ``"n_generatrices"`` (:func:`generatrix_straightness`).
     """
     xyz = check_points_3d(xyz, what, 5)
     start = _ls_start(xyz, what)
@@ -375,4 +418,7 @@ def cylindricity(xyz, references=REFERENCES, upr: float | None = None, groups=No
         ax = np.array([s.axial_mm for s in secs])
         out["taper_um_per_mm"] = float(1e3 * np.polyfit(ax, diam, 1)[0]) if np.ptp(ax) > 0 else 0.0
     out.update(median_line_straightness([s.centre_mm for s in secs]))
+    gen = generatrix_straightness(xyz, ls.axis_point_mm, ls.axis_direction, groups, what)
+    if gen is not None:
+        out.update(gen)
     return out

@@ -51,6 +51,10 @@ def cylinder_parameters(result: dict) -> dict[str, dict]:
     secs = result["sections"]
     out["STRt_LSLI"] = _p(result["STRt_LSLI_um"], "um")
     out["STRt_MZLI"] = _p(result["STRt_MZLI_um"], "um")
+    if "STRt_generatrix_max_um" in result:
+        out["STRt_generatrix_max"] = _p(result["STRt_generatrix_max_um"], "um")
+        out["STRt_generatrix_mean"] = _p(result["STRt_generatrix_mean_um"], "um")
+        out["n_generatrices"] = _p(result["n_generatrices"], "1")
     out["diameter_variation"] = _p(result["diameter_variation_um"], "um")
     if "taper_um_per_mm" in result:
         out["taper"] = _p(result["taper_um_per_mm"], "um/mm")

@@ -78,6 +78,19 @@ def test_bent_axis_straightness():
     assert res["STRt_MZLI_um"] == pytest.approx(1e3 * c * half**2, rel=1e-6)
     # least-squares line: parallel to z through the mean offset
     assert res["STRt_LSLI_um"] == pytest.approx(2e3 * max(off.max() - off.mean(), off.mean()), rel=1e-6)
+    # the generatrix facing the bend is the same parabola (to second order, e²/R ≈ 1e-8 µm)
+    assert res["n_generatrices"] == 90
+    assert res["STRt_generatrix_max_um"] == pytest.approx(1e3 * c * half**2, rel=1e-6)
+
+
+def test_generatrix_straightness_needs_a_grid():
+    xyz, *_ = make_cylinder(n_sec=5)
+    res = cylindricity(xyz, references=("LSCY",))
+    assert res["STRt_generatrix_max_um"] < 1e-6  # straight generatrices
+    rng = np.random.default_rng(0)
+    keep = np.sort(rng.choice(len(xyz), len(xyz) - 7, replace=False))  # sections of unequal size
+    res2 = cylindricity(xyz[keep], references=("LSCY",))
+    assert "STRt_generatrix_max_um" not in res2
 
 
 def test_median_line_of_collinear_points_is_straight():
