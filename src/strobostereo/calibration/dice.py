@@ -39,3 +39,16 @@ def read_dice_camera_system(path) -> dict:
 
 def dice_camera_matrix(cam: dict) -> np.ndarray:
     return np.array([[cam["fx"], 0, cam["cx"]], [0, cam["fy"], cam["cy"]], [0, 0, 1.0]])
+
+
+def dice_rotation(cam: dict) -> np.ndarray:
+    """Rotation of camera 1 relative to camera 0 from ALPHA, BETA, GAMMA (degrees).
+
+    Taken as ``R = Rz(γ)·Ry(β)·Rx(α)`` (X_1 = R·X_0 + T). This order is an assumption: on
+    DICe's simulated set it agrees with our solution to 0.016°, while ``Rx·Ry·Rz`` is 0.11° off.
+    """
+    a, b, g = np.radians([cam.get("alpha", 0.0), cam.get("beta", 0.0), cam.get("gamma", 0.0)])
+    rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    rz = np.array([[np.cos(g), -np.sin(g), 0], [np.sin(g), np.cos(g), 0], [0, 0, 1]])
+    return rz @ ry @ rx

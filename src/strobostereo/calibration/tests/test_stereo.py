@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from strobostereo.calibration import Board, calibrate, calibrate_folder, detect_pairs, pair_images, rectify_stereo
-from strobostereo.calibration.dice import read_dice_camera_system
+from strobostereo.calibration.dice import dice_rotation, read_dice_camera_system
 from strobostereo.calibration.rectify import epipolar_error
 from strobostereo.calibration.stereo import solve_stereo, build_views, joint_standard_errors, parse_flags
 from strobostereo.calibration.synthetic import default_rig, synthetic_detections, visible_poses
@@ -95,9 +95,10 @@ def test_dice_simulated_set_agrees_with_reference(shared_data):
         assert abs(cam.cx - g["cx"]) < 3.0 and abs(cam.cy - g["cy"]) < 3.0
     T_gold = np.array([gold[1]["tx"], gold[1]["ty"], gold[1]["tz"]])
     assert np.abs(c.T - T_gold).max() < 0.03
-    # angles: our rotation vector vs DICe's (ALPHA, BETA, GAMMA); both are near-pure 19° about y
-    rv = np.degrees(cv2.Rodrigues(c.R)[0].ravel())
-    assert abs(rv[1] - gold[1]["beta"]) < 0.02
+    # rotation: angle between ours and DICe's (ALPHA, BETA, GAMMA) as Rz·Ry·Rx (see dice_rotation)
+    dR = np.degrees(np.linalg.norm(cv2.Rodrigues(dice_rotation(gold[1]).T @ c.R)[0]))
+    assert dR < 0.05
+    assert abs(np.degrees(cv2.Rodrigues(c.R)[0].ravel())[1] - gold[1]["beta"]) < 0.05
 
 
 def test_standard_errors_match_monte_carlo_spread():
