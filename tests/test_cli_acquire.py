@@ -168,3 +168,26 @@ def test_phase_locked_averaging_acquisition(tmp_path, capsys):
     for f in m.frames:
         by_count.setdefault(f.encoder_count, set()).add(f.model_dump()["revolution"])
     assert len(by_count) == 3 and all(len(r) == 2 for r in by_count.values())
+
+
+def test_real_rig_path_serial_controller_and_genicam_cameras(tmp_path, capsys):
+    """rig.toml with the real backends: the serial controller (here the firmware emulator's pty) and
+    GenICam cameras (here viky.cti, which has no trigger features: refused in one line, exit 1)."""
+    pytest.importorskip("harvesters.core", reason="harvesters not installed: pip install -e '.[genicam]'")
+    from strobostereo.devices.emulator import FirmwareEmulator
+    from strobostereo.devices.genicam import viky_cti
+    from strobostereo.devices.spindle import VirtualSpindle
+
+    if viky_cti() is None:
+        pytest.skip("viky.cti not installed: pip install -e '.[genicam]'")
+    with FirmwareEmulator(VirtualSpindle(90, 8192)) as emu:
+        p = tmp_path / "rig.toml"
+        p.write_text(f'[controller]\nbackend = "serial"\nport = "{emu.port}"\n'
+                     f'[cameras]\nbackend = "genicam"\ncti = "{viky_cti()}"\nleft = "0"\nright = "1"\n')
+        run = tmp_path / "run"
+        rc = main(["acquire", "--rig", str(p), "-o", str(run)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1
+    assert len(err) == 1 and "cannot be hardware-triggered" in err[0] and "--resume" in err[0]
+    m = read_manifest(run)
+    assert m.frames == [] and m.events[-1]["kind"] == "device_error"

@@ -78,7 +78,7 @@ def acquire_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print the acquisition report as JSON on stdout."),
 ) -> None:
     """Acquire a strobe schedule into a run folder: frames paired by trigger index, crash-safe, resumable."""
-    from strobostereo.devices import acquire, load_rig_config, open_rig, parse_rig, plan_from_schedule
+    from strobostereo.devices import DeviceError, acquire, load_rig_config, open_rig, parse_rig, plan_from_schedule
     from strobostereo.io.runstore import MANIFEST, RunWriter
 
     n_frames = _pos_int("--frames", frames)
@@ -121,14 +121,21 @@ def acquire_cmd(
             upd["controller"]["time_scale"] = time_scale
         cfg = parse_rig(upd, "options")
     plan = plan_from_schedule(plan_d)
-    devices = open_rig(cfg, seed=seed + len(writer.manifest.sessions))
     try:
-        with progress(transient=False) as bar:
-            task = bar.add_task("acquiring", total=len(plan.flashes), completed=len(writer.plan_indices))
-            report = acquire(writer, devices.controller, devices.cameras, plan,
-                             on_frame=lambda done, total: bar.update(task, completed=done))
-    finally:
-        devices.close()
+        devices = open_rig(cfg, seed=seed + len(writer.manifest.sessions))
+        try:
+            with progress() as bar:
+                task = bar.add_task("acquiring", total=len(plan.flashes), completed=len(writer.plan_indices))
+                report = acquire(writer, devices.controller, devices.cameras, plan,
+                                 on_frame=lambda done, total: bar.update(task, completed=done))
+        finally:
+            devices.close()
+    except DeviceError as e:
+        # A device fault, not a user's mistake: one line, exit 1; what was written stays resumable.
+        writer.event("device_error", detail=str(e))
+        err_console.print(f"[bold red]device error:[/] {e} (run folder {out} kept; fix and use --resume)",
+                          highlight=False, soft_wrap=True)
+        raise typer.Exit(1) from None
     if as_json:
         typer.echo(json.dumps({"run": str(out), "complete": report.complete, "planned": report.planned,
                                "recorded": report.recorded, "passes": report.passes,

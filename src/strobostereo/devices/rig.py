@@ -182,6 +182,11 @@ class Rig:
                     c.close()
                 except Exception:
                     pass
+        for f in self.closers:
+            try:
+                f()
+            except Exception:
+                pass
 
 
 def open_rig(cfg: RigConfig, *, seed: int = 0, sim_faults: dict | None = None) -> Rig:
@@ -222,11 +227,14 @@ def open_rig(cfg: RigConfig, *, seed: int = 0, sim_faults: dict | None = None) -
     from strobostereo.devices.genicam import HarvestersCamera, open_harvester
 
     ctrl = SerialStrobeController(cfg.controller.port, cfg.controller.baud, cfg.controller.timeout_s)
+    h = None
     try:
         h = open_harvester(cfg.cameras.cti)
         cams = {"left": HarvestersCamera("left", h, cfg.cameras.left, trigger_source=cfg.cameras.trigger_source),
                 "right": HarvestersCamera("right", h, cfg.cameras.right, trigger_source=cfg.cameras.trigger_source)}
     except Exception:
         ctrl.close()
+        if h is not None:
+            h.reset()
         raise
-    return Rig(cfg, ctrl, cams)
+    return Rig(cfg, ctrl, cams, closers=[h.reset])
