@@ -88,3 +88,13 @@ def test_bad_file_and_option(tmp_path, capsys):
     g.write_text("x_mm,z_um\n" + "\n".join(f"{i * 0.001},0" for i in range(5000)))
     assert main(["texture", str(g), "--lc-mm", "-1"]) == 2
     assert "--lc-mm" in _err(capsys)
+
+
+def test_map_groove_json(tmp_path, capsys):
+    dx = 0.001
+    x = np.arange(1201) * dx
+    prof = 0.1 + 0.5 * x - 2.0 * ((x > 0.5) & (x < 0.7))
+    p = write_x3p(tmp_path / "groove.x3p", HeightMap(np.tile(prof, (30, 1)), dx, dx))
+    assert main(["texture", str(p), "--groove", "A1", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["parameters"]["groove_depth"]["value"] == pytest.approx(2.0, abs=1e-9)

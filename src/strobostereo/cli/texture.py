@@ -46,12 +46,16 @@ def _profile_params(prof, lc_mm, ls_mm, end, robust, groove):
     from strobostereo.texture.step import groove_depth
 
     settings = {"kind": "profile", "samples": int(prof.z_um.size), "dx_mm": prof.dx_mm, "end": end.value, "robust": robust}
-    if lc_mm is None:
-        lc_mm = select_cutoff(prof.z_um, prof.dx_mm, by="Ra")
-        settings["lc_source"] = "ISO 21920-3 / ISO 4288 from Ra"
-    settings["lc_mm"] = lc_mm
-    settings["ls_mm"] = ls_mm
-    vals = profile_parameters(prof.z_um, prof.dx_mm, lc_mm, ls_mm=ls_mm, end=end.value, robust=robust)
+    with progress() as p:
+        task = p.add_task("profile filter and parameters", total=2)
+        if lc_mm is None:
+            lc_mm = select_cutoff(prof.z_um, prof.dx_mm, by="Ra")
+            settings["lc_source"] = "ISO 21920-3 / ISO 4288 from Ra"
+        p.advance(task)
+        settings["lc_mm"] = lc_mm
+        settings["ls_mm"] = ls_mm
+        vals = profile_parameters(prof.z_um, prof.dx_mm, lc_mm, ls_mm=ls_mm, end=end.value, robust=robust)
+        p.advance(task)
     out = {k: (v, UNITS[k]) for k, v in vals.items()}
     if groove != Groove.none:
         g = groove_depth(prof, kind=groove.value)
@@ -60,7 +64,7 @@ def _profile_params(prof, lc_mm, ls_mm, end, robust, groove):
     return out, settings
 
 
-def _areal_params(hmap, lc_mm, level):
+def _areal_params(hmap, lc_mm, level, groove=None):
     from strobostereo.texture.areal import UNITS, areal_parameters
     from strobostereo.texture.filters import areal_gaussian
 
@@ -82,7 +86,16 @@ def _areal_params(hmap, lc_mm, level):
         for g in groups:
             vals.update(areal_parameters(hmap, names=g, level=level.value))
             p.advance(task)
-    return {k: (v, UNITS[k]) for k, v in vals.items()}, settings
+    out = {k: (v, UNITS[k]) for k, v in vals.items()}
+    if groove is not None and groove != Groove.none:
+        from strobostereo.texture.extract import mean_profile
+        from strobostereo.texture.step import groove_depth
+
+        g = groove_depth(mean_profile(hmap, axis="x"), kind=groove.value)
+        out["groove_depth"] = (g["depth_um"], "um")
+        out["groove_width"] = (g["width_mm"], "mm")
+        settings["groove_profile"] = "mean of the rows (groove across x)"
+    return out, settings
 
 
 @app.command("texture")
@@ -94,7 +107,7 @@ def texture(
     end: End = typer.Option(End.ideal, "--end", help="λc end-effect policy (profiles), see docs/texture.md."),
     robust: bool = typer.Option(False, "--robust", help="Robust Gaussian regression filter (ISO 16610-31)."),
     level: Level = typer.Option(Level.plane, "--level", help="Reference surface for maps: LS plane or mean."),
-    groove: Groove = typer.Option(Groove.none, "--groove", help="Also report ISO 5436-1 groove depth/width (profiles)."),
+    groove: Groove = typer.Option(Groove.none, "--groove", help="Also report ISO 5436-1 groove depth/width (maps: on the mean row profile)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON to stdout only."),
 ) -> None:
     """Print every texture parameter with its unit (ISO 21920-2 for profiles, ISO 25178-2 for maps)."""
@@ -117,7 +130,7 @@ def texture(
         if _open(file).feature_type == x3pio.FeatureType.PROFILE:
             params, settings = _profile_params(read_x3p_profile(file), lc_mm, ls_mm, end, robust, groove)
         else:
-            params, settings = _areal_params(read_x3p(file), lc_mm, level)
+            params, settings = _areal_params(read_x3p(file), lc_mm, level, groove)
     else:
         raise InputError(str(file), f"unknown file type {suffix!r}; expected .csv (profile) or .x3p")
     if as_json:

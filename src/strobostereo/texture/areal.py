@@ -380,13 +380,16 @@ def material_parameters(z_ref, smr_c_um: float = 0.0, sdc_pct=(2.5, 50.0), names
     """
     from strobostereo.texture.material import _count_ge
 
+    from strobostereo.texture.material import _minmax_count
+
     want = set(names or ("Smr", "Sdc", "Sk", "Spk", "Svk", "Smr1", "Smr2"))
-    v = z_ref[np.isfinite(z_ref)]
-    if v.size < 2:
+    v = np.ascontiguousarray(z_ref).ravel()  # NaN-skipping kernels: no filtered copy
+    n = _minmax_count(v)[0]
+    if n < 2:
         raise InputError("height map", "has fewer than 2 valid points for the material ratio curve")
     out = {}
     if "Smr" in want:
-        out["Smr"] = 100.0 * _count_ge(v, float(smr_c_um) + offset) / v.size  # c above the reference
+        out["Smr"] = 100.0 * _count_ge(v, float(smr_c_um) + offset) / n  # c above the reference
     if want - {"Smr"}:
         mc = MaterialCurve(v)
         if "Sdc" in want:

@@ -85,3 +85,27 @@ def extract_arc(hmap: HeightMap, centre_mm, radius_mm: float, start_deg: float, 
     z = _sample(hmap, cx + radius_mm * np.cos(ang), cy + radius_mm * np.sin(ang), order)
     meta = {"path": "arc", "centre_mm": [cx, cy], "radius_mm": radius_mm, "start_deg": start_deg, "stop_deg": stop_deg}
     return _finish(z, step, meta, allow_missing)
+
+
+def mean_profile(hmap: HeightMap, axis: str = "x", min_valid: float = 0.5) -> Profile:
+    """Profile along ``axis`` ("x": along rows, "y": along columns) averaged over the other axis,
+    NaN-aware, e.g. for an ISO 5436-1 groove/step measured with an areal instrument (the groove
+    runs across the averaging direction). Positions with less than ``min_valid`` of their points
+    valid raise :class:`InputError`.
+    """
+    z = np.asarray(hmap.height_um, dtype=float)
+    valid = np.isfinite(z)
+    if hmap.mask is not None:
+        valid &= np.asarray(hmap.mask, dtype=bool)
+    if not valid.any():
+        raise InputError("height map", "has no valid point (all NaN or masked)")
+    ax = {"x": 0, "y": 1}.get(axis)
+    if ax is None:
+        raise InputError("axis", f"must be 'x' or 'y', got {axis!r}")
+    cnt = valid.sum(axis=ax)
+    frac = cnt / z.shape[ax]
+    if frac.min() < min_valid:
+        raise InputError("height map", f"a {'column' if ax == 0 else 'row'} has only {frac.min():.0%} valid points; "
+                         f"at least {min_valid:.0%} are needed for a mean profile")
+    prof = np.where(valid, z, 0.0).sum(axis=ax) / cnt
+    return Profile(z_um=prof, dx_mm=hmap.dx_mm if ax == 0 else hmap.dy_mm, meta={"path": f"mean along {axis}"})

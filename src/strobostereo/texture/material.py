@@ -22,22 +22,35 @@ HIST_BINS = 1 << 20
 
 
 @njit(cache=True)
+def _minmax_count(z):
+    n = 0
+    lo = np.inf
+    hi = -np.inf
+    for v in z:
+        if v == v:  # NaN = missing (the kernels below skip it too, so no filtered copy is made)
+            n += 1
+            lo = min(lo, v)
+            hi = max(hi, v)
+    return n, lo, hi
+
+
+@njit(cache=True)
 def _hist_counts(z, lo, scale, nb):
     cnt = np.zeros(nb, np.int64)
     for v in z:
-        k = int((v - lo) * scale)
-        if k >= nb:
-            k = nb - 1
-        elif k < 0:
-            k = 0
-        cnt[k] += 1
+        if v == v:
+            k = int((v - lo) * scale)
+            if k >= nb:
+                k = nb - 1
+            elif k < 0:
+                k = 0
+            cnt[k] += 1
     return cnt
 
 
-def _histogram_curve(z):
-    lo, hi = float(z.min()), float(z.max())
+def _histogram_curve(z, lo, hi, n):
     if hi <= lo:
-        return np.array([hi, lo]), np.array([0.0, float(z.size)])
+        return np.array([hi, lo]), np.array([0.0, float(n)])
     nb = HIST_BINS
     cnt = _hist_counts(z, lo, nb / (hi - lo), nb)
     edges = hi - (hi - lo) * np.arange(nb + 1) / nb  # descending bin edges
@@ -49,21 +62,27 @@ def _histogram_curve(z):
 def _count_ge(z, c):
     k = 0
     for v in z:
-        if v >= c:
+        if v >= c:  # False for NaN
             k += 1
     return k
 
 
 @njit(cache=True)
-def _excess(z, upper, lower):
+def _core_sums(z, upper, lower):
+    # one pass: points >= upper / >= lower (Mr1, Mr2) and the peak / valley excess sums (A1, A2)
+    ku = 0
+    kl = 0
     a = 0.0
     b = 0.0
     for v in z:
-        if v > upper:
+        if v >= upper:
+            ku += 1
             a += v - upper
+        if v >= lower:
+            kl += 1
         elif v < lower:
             b += lower - v
-    return a, b
+    return ku, kl, a, b
 
 
 class MaterialCurve:
@@ -75,18 +94,20 @@ class MaterialCurve:
     """
 
     def __init__(self, heights_um, exact_limit: int = EXACT_LIMIT):
-        z = np.asarray(heights_um, dtype=float).ravel()
-        z = z[np.isfinite(z)]
-        if z.size < 2:
+        z = np.asarray(heights_um, dtype=float).ravel()  # NaN = missing
+        n, lo, hi = _minmax_count(z)
+        if n < 2:
             raise InputError("heights", "need at least 2 valid points for a material ratio curve")
-        self.n = z.size
-        self.z = z
-        if z.size <= exact_limit:
-            self.z_desc = np.sort(z)[::-1]  # one sort, reused by every parameter
+        self.n = n
+        if n <= exact_limit:
+            v = z[np.isfinite(z)] if n < z.size else z
+            self.z = v
+            self.z_desc = np.sort(v)[::-1]  # one sort, reused by every parameter
             self._hist = None
         else:
+            self.z = z
             self.z_desc = None
-            self._hist = _histogram_curve(z)
+            self._hist = _histogram_curve(z, lo, hi, n)
 
     def height(self, mr_pct):
         """Height (µm) at material ratio ``mr_pct`` (%), ISO 21920-2 inverse material ratio."""
@@ -123,10 +144,10 @@ class MaterialCurve:
         upper = icpt  # equivalent line at mr = 0 %
         lower = icpt + slope * 100.0  # and at mr = 100 %
         rk = upper - lower
-        mr1 = float(self.ratio(upper))
-        mr2 = float(self.ratio(lower))
-        # Areas of the peak and valley regions (µm·%), exact sums over the sorted points.
-        above, below = _excess(self.z, upper, lower)
+        # Mr1, Mr2 and the areas of the peak and valley regions (µm·%): exact sums over the points.
+        ku, kl, above, below = _core_sums(self.z, upper, lower)
+        mr1 = 100.0 * ku / self.n
+        mr2 = 100.0 * kl / self.n
         a1 = above * 100.0 / self.n
         a2 = below * 100.0 / self.n
         rpk = 2.0 * a1 / mr1 if mr1 > 0 else 0.0  # ISO 13565-2 §4.5: triangle of equal area

@@ -9,8 +9,9 @@ Definitions (discrete, over the evaluation length of ISO 21920-3; z in µm, x in
 * Rp (Rv) = mean over the sections (sampling lengths ``lr = λc``) of the largest peak height
   (valley depth) in each section; Rz = Rp + Rv = mean of the section heights; Rzmax = largest
   section height; Rt = max − min over the evaluation length (§4.2);
-* RSm = mean width of the profile elements, height discrimination 10 % of Rz (§4.4, ISO 4287
-  §3.1.3 element definition), from the mean-line up-crossings with linear interpolation;
+* RSm = mean width of the profile elements, height discrimination 10 % of Rz and width
+  discrimination 1 % of the section length (§4.4, ISO 4287 §3.1.3 element definition), from the
+  mean-line up-crossings with linear interpolation;
 * Rdq = rms local slope (§4.4), slope by the 7-point formula of ISO 4287 §4.4 / ISO 21920-2
   (``dz/dx = (z₊₃ − 9z₊₂ + 45z₊₁ − 45z₋₁ + 9z₋₂ − z₋₃)/(60 dx)``), evaluated for every point of
   the evaluation length whose 3 neighbours each side exist in the (filtered) profile;
@@ -70,9 +71,12 @@ def slope_7point(z, dx_mm: float) -> np.ndarray:
     return d * 1e-3  # µm per mm → µm per µm (dimensionless slope)
 
 
-def mean_width(z, dx_mm: float, height_disc_um: float) -> float:
+def mean_width(z, dx_mm: float, height_disc_um: float, width_disc_mm: float = 0.0) -> float:
     """RSm (mm): mean spacing of mean-line up-crossings that start a profile element, i.e. a peak
-    above +h followed by a valley below −h (h = height discrimination), ISO 21920-2 §4.4."""
+    above +h followed by a valley below −h (h = height discrimination), ISO 21920-2 §4.4.
+
+    Elements narrower than ``width_disc_mm`` (1 % of the section length in
+    :func:`profile_parameters`) are merged with the following one."""
     z = np.asarray(z, dtype=float)
     h = height_disc_um
     state = 0  # -1 after a valley below -h, +1 after a peak above +h
@@ -87,6 +91,12 @@ def mean_width(z, dx_mm: float, height_disc_um: float) -> float:
             state = 1
         elif z[i] <= -h and state >= 0:
             state = -1
+    if width_disc_mm > 0 and starts:
+        kept = [starts[0]]
+        for x in starts[1:]:
+            if (x - kept[-1]) * dx_mm >= width_disc_mm:
+                kept.append(x)
+        starts = kept
     if len(starts) < 2:
         return float("nan")
     return float(np.mean(np.diff(starts)) * dx_mm)
@@ -114,7 +124,7 @@ def _family(prefix: str, full: np.ndarray, win: slice, dx_mm: float, per: int | 
         "zmax": float(np.max(smax - smin)),
         "t": float(z.max() - z.min()),
     }
-    vals["Sm"] = mean_width(z, dx_mm, 0.1 * vals["z"])
+    vals["Sm"] = mean_width(z, dx_mm, 0.1 * vals["z"], 0.01 * per * dx_mm)
     d = slope_7point(full, dx_mm)[win]
     d = d[np.isfinite(d)]
     vals["dq"] = float(np.sqrt(np.mean(d * d))) if d.size else float("nan")

@@ -85,3 +85,20 @@ def test_extract_missing_and_outside():
         extract_line(hm, (0.0, 0.0), (5.0, 0.0))
     with pytest.raises(InputError, match="no valid"):
         extract_line(HeightMap(np.full((5, 5), np.nan), 0.1, 0.1), (0, 0), (0.3, 0))
+
+
+def test_mean_profile_groove_on_a_map():
+    from strobostereo.texture.extract import mean_profile
+
+    dx = 0.001
+    x = np.arange(1201) * dx
+    prof = 0.1 + 0.5 * x - 2.0 * ((x > 0.5) & (x < 0.7))
+    z = np.tile(prof, (40, 1)) + np.linspace(-0.01, 0.01, 40)[:, None]  # rows differ by a constant
+    z[3, 100:300] = np.nan
+    p = mean_profile(HeightMap(z, dx, 0.002))
+    g = groove_depth(p)
+    assert g["depth_um"] == pytest.approx(2.0, abs=1e-9)
+    with pytest.raises(InputError, match="valid points"):
+        z2 = z.copy()
+        z2[:30, 10] = np.nan
+        mean_profile(HeightMap(z2, dx, 0.002))
