@@ -38,7 +38,7 @@ from strobostereo.form.cylinder import (
     sections,
     split_sections,
 )
-from strobostereo.form.straightness import ReferenceLine, reference_line, straightness
+from strobostereo.form.straightness import ReferenceLine, min_zone_width, reference_line, straightness
 from strobostereo.form.summary import circle_parameters, cylinder_parameters
 
 __all__ = [
@@ -46,5 +46,5 @@ __all__ = [
     "certify", "check_points_2d", "check_points_3d", "circle_parameters", "cylinder_parameters",
     "cylindricity", "filter_closed_profile", "fit_lscy", "fit_lsci", "generatrix_straightness", "gaussian_upr_transmission",
     "kasa_circle", "median_line_straightness", "reference_circle", "reference_cylinder", "roundness",
-    "sections", "split_sections", "upr_filter", "ReferenceLine", "reference_line", "straightness",
+    "sections", "split_sections", "upr_filter", "ReferenceLine", "min_zone_width", "reference_line", "straightness",
 ]

@@ -336,7 +336,7 @@ def generatrix_straightness(xyz, axis_point_mm, axis_direction, groups, what: st
     ``{"STRt_generatrix_max_um", "STRt_generatrix_mean_um", "n_generatrices"}``, or ``None`` when the
     points do not form such a grid or there are fewer than 3 sections.
     """
-    from strobostereo.form.straightness import reference_line
+    from strobostereo.form.straightness import min_zone_width
 
     if groups is None or len(groups) < 3:
         return None
@@ -363,8 +363,7 @@ def generatrix_straightness(xyz, axis_point_mm, axis_direction, groups, what: st
         rows_t.append(t)
         rows_r.append(np.linalg.norm(q[o] - np.outer(t, D), axis=1))
     T, R = np.array(rows_t), np.array(rows_r)  # (sections, m)
-    strt = np.array([reference_line(np.c_[T[:, j], R[:, j]], "MZLI", f"{what}: generatrix {j}").STRt_um
-                     for j in range(m)])
+    strt = 1e3 * np.array([min_zone_width(np.c_[T[:, j], R[:, j]], f"{what}: generatrix {j}") for j in range(m)])
     return {"STRt_generatrix_max_um": float(strt.max()), "STRt_generatrix_mean_um": float(strt.mean()),
             "n_generatrices": int(m)}
 

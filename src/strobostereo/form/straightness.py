@@ -90,6 +90,34 @@ def reference_line(xz, reference: str = "MZLI", what: str = "points") -> Referen
     )
 
 
+def min_zone_width(xz, what: str = "points") -> float:
+    """Minimum-zone straightness (MZLI STRt) of a 2-D profile, mm, by rotating calipers.
+
+    The least separation of two parallel lines enclosing the points is the width of their convex
+    hull, attained with one line through a hull edge (Toussaint 1983). The hull is taken with
+    scipy's Qhull on coordinates scaled to unit spread along and across the profile (an affine map
+    keeps the hull's vertex set but conditions the near-collinear problem); the widths are then
+    measured in the original coordinates. Exact, and far cheaper than an LP for short lines.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    a = _check(xz, what)
+    q = a - a.mean(axis=0)
+    _, sv, Vt = np.linalg.svd(q, full_matrices=False)
+    u = q @ Vt.T
+    if sv[1] <= 1e-14 * sv[0]:
+        return float(np.ptp(u[:, 1]))  # collinear to rounding
+    try:
+        hv = ConvexHull(u / u.std(axis=0)).vertices
+    except QhullError:
+        return float(np.ptp(u[:, 1]))
+    h = u[hv]
+    e = np.roll(h, -1, axis=0) - h
+    n = np.c_[-e[:, 1], e[:, 0]] / np.linalg.norm(e, axis=1)[:, None]
+    widths = np.abs(np.einsum("ij,kj->ik", n, h) - np.einsum("ij,ij->i", n, h)[:, None]).max(axis=1)
+    return float(widths.min())
+
+
 def straightness(xz, references=REFERENCES, what: str = "points") -> dict[str, ReferenceLine]:
     """Both ISO 12780-1 reference lines of one profile."""
     return {r: reference_line(xz, r, what) for r in references}

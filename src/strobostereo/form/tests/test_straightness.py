@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from strobostereo.core.errors import InputError
-from strobostereo.form import reference_line, straightness
+from strobostereo.form import min_zone_width, reference_line, straightness
 
 
 @pytest.mark.parametrize("slope", [0.0, 0.01, -0.3])
@@ -39,3 +39,14 @@ def test_bad_line_input():
         reference_line([[1, 1], [1, 1], [1, 1]])
     with pytest.raises(InputError, match="reference"):
         reference_line([[0, 0], [1, 1], [2, 2.1]], "XXLI")
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_slp_mzli_equals_rotating_calipers_width(seed):
+    # two independent exact methods: SLP + active-set polish, and the convex-hull minimum width
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(5, 200))
+    x = np.sort(rng.uniform(0, 30, n))
+    z = 12.0 + rng.uniform(-0.01, 0.01) * x + 0.002 * rng.standard_normal(n) + 0.001 * np.sin(x)
+    mz = reference_line(np.c_[x, z], "MZLI")
+    assert mz.STRt_um == pytest.approx(1e3 * min_zone_width(np.c_[x, z]), abs=1e-9)
