@@ -144,3 +144,25 @@ def test_subprocess_error_has_no_traceback(tmp_path, vendored_data):
     assert r.returncode == 2
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert r.stdout == ""
+
+
+def test_calibrate_charuco_images_on_disk(tmp_path):
+    from strobostereo.calibration.synthetic import default_rig, render_stereo_views, visible_poses
+    from strobostereo.calibration.targets import Board
+
+    board = Board("charuco", 8, 5, 20.0)
+    left, right, R, T = default_rig()
+    rng = np.random.default_rng(30)
+    poses = visible_poses(board, left, right, R, T, 5, rng, max_tilt_deg=25.0)
+    folder = tmp_path / "charuco"
+    (folder / "left").mkdir(parents=True)
+    (folder / "right").mkdir()
+    for i, (a, b) in enumerate(render_stereo_views(board, left, right, R, T, poses, rng=rng)):
+        cv2.imwrite(str(folder / "left" / f"v{i}.png"), a)
+        cv2.imwrite(str(folder / "right" / f"v{i}.png"), b)
+    out = tmp_path / "c.json"
+    assert main(["calibrate", str(folder), "--board", "charuco", "--cols", "8", "--rows", "5", "--square-mm", "20",
+                 "--fix", "k3,tangential", "-o", str(out)]) == 0
+    c = StereoCalibration.load(out)
+    assert len(c.views_used) == 5 and c.rms_px < 0.12
+    assert abs(c.left.fx / left.fx - 1) < 5e-3 and np.abs(c.T - T).max() < 0.01 * np.linalg.norm(T)

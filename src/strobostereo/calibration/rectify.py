@@ -130,3 +130,18 @@ def epipolar_error(calib: StereoCalibration, rect: Rectification, left_points: l
     if d.size == 0:
         return {"mean_px": float("nan"), "max_px": float("nan"), "n_points": 0}
     return {"mean_px": float(d.mean()), "max_px": float(d.max()), "n_points": int(d.size)}
+
+
+def undistort(img: np.ndarray, camera, alpha: float = 0.0, method: str = "spline") -> tuple[np.ndarray, np.ndarray]:
+    """Remove lens distortion from one camera's image (seed eqs 4–8 inverted by the maps).
+
+    ``alpha`` as in ``cv2.getOptimalNewCameraMatrix`` (0: only valid pixels, 1: all source
+    pixels kept). Returns the float image and its new camera matrix (distortion-free).
+    """
+    h, w = np.asarray(img).shape[:2]
+    if (w, h) != tuple(camera.image_size):
+        raise InputError("image", f"is {w}×{h} px but the camera is calibrated for "
+                                  f"{camera.image_size[0]}×{camera.image_size[1]} px")
+    K_new, _ = cv2.getOptimalNewCameraMatrix(camera.camera_matrix, camera.dist_coeffs, (w, h), alpha, (w, h))
+    mx, my = cv2.initUndistortRectifyMap(camera.camera_matrix, camera.dist_coeffs, None, K_new, (w, h), cv2.CV_32FC1)
+    return remap(img, mx, my, method), K_new
