@@ -39,6 +39,15 @@ class AcquisitionPlan:
     counts_per_rev: int
     pulse_width_us: float
     exposure_us: float
+    rpm: float | None = None
+
+    def max_gap_s(self) -> float:
+        """Longest wait between two flashes (or from arming to the first), at the planned speed."""
+        if not self.rpm:
+            return 0.0
+        pos = [0] + [f.revolution * self.counts_per_rev + f.encoder_count for f in self.flashes]
+        gap_counts = max(b - a for a, b in zip(pos, pos[1:])) + self.counts_per_rev  # + wait for Z
+        return gap_counts / self.counts_per_rev * 60.0 / self.rpm
 
 
 def plan_from_schedule(schedule: Any) -> AcquisitionPlan:
@@ -54,7 +63,8 @@ def plan_from_schedule(schedule: Any) -> AcquisitionPlan:
         raise InputError("plan", f"not a strobe schedule (missing or bad {e})") from None
     if not flashes:
         raise InputError("plan", "schedule has no frames")
-    return AcquisitionPlan(flashes, cpr, pulse, expo)
+    rpm = d.get("rpm")
+    return AcquisitionPlan(flashes, cpr, pulse, expo, float(rpm) if rpm else None)
 
 
 def _lead(f: dict, cpr: int) -> int:
@@ -144,6 +154,7 @@ def _one_pass(writer, controller, cameras, names, plan, remaining: Sequence[Plan
     rev0 = remaining[0].revolution
     table = [FlashCommand(f.revolution - rev0, f.encoder_count, f.plan_index, f.lead_counts) for f in remaining]
     base = writer.next_trigger_index()
+    watchdog_s = watchdog_s + 2.0 * plan.max_gap_s()  # a slow spindle is not a dead controller
     session = writer.begin_session(base, len(table), first_revolution=rev0,
                                    plan_indices=[f.plan_index for f in remaining])
     pairer = TriggerPairer(names, base_trigger=base, tol_s=tol_s)
