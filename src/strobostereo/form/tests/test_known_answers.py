@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from strobostereo.form import cylindricity, fit_lsci, reference_circle, reference_cylinder, roundness
+from strobostereo.form import cylindricity, fit_lsci, reference_cylinder, roundness
 from strobostereo.io.pointsets import read_points
 
 pytestmark = pytest.mark.shared_data
