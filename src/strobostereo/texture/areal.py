@@ -373,23 +373,31 @@ def std(z_ref, dx_mm: float, dy_mm: float, step_deg: float = 0.5, offset: float 
 
 # --- functional parameters (§4.4) ------------------------------------------------------------------
 
+@njit(cache=True)
+def _count_ge_valid(z, c):
+    k = 0
+    n = 0
+    for v in z:
+        if v == v:
+            n += 1
+            if v >= c:
+                k += 1
+    return k, n
+
+
 def material_parameters(z_ref, smr_c_um: float = 0.0, sdc_pct=(2.5, 50.0), names=None, offset: float = 0.0) -> dict:
     """Smr(c), Sdc(p, q), Sk, Spk, Svk, Smr1, Smr2 from the areal material ratio curve.
 
     Only what ``names`` asks for is computed (Smr(c) alone is one O(n) count, no curve).
     """
-    from strobostereo.texture.material import _count_ge
-
-    from strobostereo.texture.material import _minmax_count
-
     want = set(names or ("Smr", "Sdc", "Sk", "Spk", "Svk", "Smr1", "Smr2"))
     v = np.ascontiguousarray(z_ref).ravel()  # NaN-skipping kernels: no filtered copy
-    n = _minmax_count(v)[0]
-    if n < 2:
-        raise InputError("height map", "has fewer than 2 valid points for the material ratio curve")
     out = {}
     if "Smr" in want:
-        out["Smr"] = 100.0 * _count_ge(v, float(smr_c_um) + offset) / n  # c above the reference
+        k, n = _count_ge_valid(v, float(smr_c_um) + offset)  # c above the reference
+        if n < 2:
+            raise InputError("height map", "has fewer than 2 valid points for the material ratio curve")
+        out["Smr"] = 100.0 * k / n
     if want - {"Smr"}:
         mc = MaterialCurve(v)
         if "Sdc" in want:
@@ -401,6 +409,11 @@ def material_parameters(z_ref, smr_c_um: float = 0.0, sdc_pct=(2.5, 50.0), names
 
 
 # --- public entry points ---------------------------------------------------------------------------
+
+def want_offset(names) -> bool:
+    """Whether any of ``names`` depends on the height of the reference plane (ACF, spectrum, Smr(c))."""
+    return any(n in ("Sal", "Str", "Std", "Smr") for n in names)
+
 
 def areal_parameter(hmap: HeightMap, name: str, level: str = "plane", **kw) -> float:
     """One ISO 25178-2 parameter of ``hmap`` (computed from scratch; see :func:`areal_parameters`)."""
@@ -438,10 +451,17 @@ def areal_parameters(hmap: HeightMap, names=None, level: str = "plane", mask=Non
         # No referred copy of the map: the moment kernel centres itself, Sdq/Sdr/Sk/Sdc are
         # shift-invariant, and ACF/Std/Smr(c) take the mean as an offset.
         z = _masked(hmap, mask)
-        s_ = _plane_sums(z, False)
-        if s_[0] == 0:
-            raise InputError("height map", "has no valid point (all NaN or masked); nothing to evaluate")
-        off = s_[6] / s_[0]
+        if not want_offset(want):
+            from strobostereo.texture.material import _minmax_count
+
+            if _minmax_count(z.ravel())[0] == 0:
+                raise InputError("height map", "has no valid point (all NaN or masked); nothing to evaluate")
+            off = 0.0  # not used by the parameters asked for
+        else:
+            s_ = _plane_sums(z, False)
+            if s_[0] == 0:
+                raise InputError("height map", "has no valid point (all NaN or masked); nothing to evaluate")
+            off = s_[6] / s_[0]
     else:
         z = prepare(hmap, level=level, mask=mask)
         off = 0.0
