@@ -43,9 +43,9 @@ def test_slanted_plane_is_recovered_sub_pixel():
 
 def test_deterministic_given_seed_and_left_right_check_without_fill():
     left, right, gt = _slanted_pair(48, 72, seed=2)
-    kw = dict(iterations=1, window=15)
-    d1, c1 = match_patchmatch(left, right, 0.0, 16.0, seed=7, **kw)
-    d2, c2 = match_patchmatch(left, right, 0.0, 16.0, seed=7, **kw)
+    kw = dict(iterations=1, window=15, init="random")
+    d1, c1 = match_patchmatch(left, right, 0.0, 16.0, seed=7, median_px=1, **kw)
+    d2, c2 = match_patchmatch(left, right, 0.0, 16.0, seed=7, median_px=1, **kw)
     np.testing.assert_array_equal(d1, d2)
     np.testing.assert_array_equal(c1, c2)
     d3, c3 = match_patchmatch(left, right, 0.0, 16.0, seed=7, fill=False, **kw)

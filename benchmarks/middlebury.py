@@ -1,0 +1,130 @@
+"""Benchmark: dense matching accuracy on every Middlebury scene in ../shared/data, against OpenCV SGBM.
+
+    python benchmarks/middlebury.py [--scenes v2/tsukuba,v2/cones] [--json out.json]
+
+Rows per scene, all measured side by side in one run on the same images:
+
+* ``SGBM (peer)`` — OpenCV StereoSGBM with the settings of shared/data/README.md set 3: colour
+  input, MODE_SGBM, blockSize 5, P1 = 8·3·5², P2 = 32·3·5², disp12MaxDiff 1, uniquenessRatio 10,
+  speckleWindowSize 100, speckleRange 2, preFilterCap 63, minDisparity 0, numDisparities = range
+  rounded up to 16. Negative (invalid) output → NaN.
+* ``fast`` / ``quality`` — ours through the one core, ``strobostereo.stereo.match(mode=...)``.
+  The core converts colour to grey before matching.
+* ``quality colour`` — ``patchmatch.match_patchmatch`` called directly on the colour pair (PMS
+  uses colour; the core passes grey).
+
+Measures: Middlebury v2 bad-t % (strict ``>``, invalid counted as bad) over nonocc / all (/ disc
+on v2 scenes), and the MiddEval3 average error (px, invalid filled with the background first).
+``ratio`` = our bad-1.0 nonocc / SGBM's. Times are wall-clock seconds on this (shared) machine;
+the first quality call includes numba's one-off compile unless the cache is warm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "src"))
+
+from strobostereo.stereo import middlebury as mb  # noqa: E402
+from strobostereo.stereo.patchmatch import match_patchmatch  # noqa: E402
+
+
+def data_root() -> Path:
+    for c in (REPO.parent / "shared" / "data", REPO / ".." / "shared" / "data"):
+        if c.is_dir():
+            return c.resolve()
+    raise SystemExit("shared data not found: expected ../shared/data")
+
+
+def sgbm(sc: mb.MiddleburyScene) -> np.ndarray:
+    n = int(np.ceil((sc.d_max - sc.d_min + 1) / 16.0)) * 16
+    m = cv2.StereoSGBM.create(minDisparity=int(sc.d_min), numDisparities=n, blockSize=5, P1=8 * 3 * 25,
+                              P2=32 * 3 * 25, disp12MaxDiff=1, uniquenessRatio=10, speckleWindowSize=100,
+                              speckleRange=2, preFilterCap=63, mode=cv2.STEREO_SGBM_MODE_SGBM)
+    d = m.compute(sc.left, sc.right).astype(np.float32) / 16.0
+    d[d < sc.d_min] = np.nan
+    return d
+
+
+def core(mode):
+    from strobostereo.stereo import match
+
+    def run(sc):
+        return match(sc.left, sc.right, float(sc.d_min), float(sc.d_max), mode=mode).disparity_px
+
+    return run
+
+
+def pm_colour(sc):
+    return match_patchmatch(sc.left, sc.right, sc.d_min, sc.d_max)[0]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", default=",".join(mb.list_scenes()), help="comma-separated scene names")
+    ap.add_argument("--methods", default="sgbm,fast,quality,quality-colour")
+    ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    args = ap.parse_args(argv)
+    root = data_root()
+    methods = {"sgbm": ("SGBM (peer)", sgbm), "fast": ("fast (core)", core("fast")),
+               "quality": ("quality (core, grey)", core("quality")), "quality-colour": ("quality colour", pm_colour)}
+    chosen = [m for m in args.methods.split(",") if m]
+    for m in chosen:
+        if m not in methods:
+            raise SystemExit(f"--methods: unknown {m!r}; choose from {list(methods)}")
+    results = []
+    try:
+        from rich.console import Console
+        from rich.table import Table
+        console = Console(width=170)
+    except ImportError:  # pragma: no cover
+        console = None
+    hdr = ["scene", "method", "b1 nonocc", "b1 all", "b1 disc", "b2 nonocc", "b2 all", "avg nonocc", "avg all",
+           "ratio b1 nonocc", "time s"]
+    rows = []
+    for name in [s for s in args.scenes.split(",") if s]:
+        sc = mb.load_scene(root, name)
+        base = None
+        for m in chosen:
+            label, fn = methods[m]
+            t0 = time.perf_counter()
+            d = fn(sc)
+            dt = time.perf_counter() - t0
+            ev = mb.evaluate(d, sc, (1.0, 2.0))
+            b1, b2, av = ev["bad"][1.0], ev["bad"][2.0], ev["avgerr_px"]
+            if m == "sgbm":
+                base = b1["nonocc"]
+            ratio = b1["nonocc"] / base if base else float("nan")
+            rec = {"scene": name, "method": label, "bad1": b1, "bad2": b2, "avgerr_px": av,
+                   "invalid_pct": ev["invalid_pct"], "ratio_bad1_nonocc_vs_sgbm": ratio, "time_s": dt}
+            results.append(rec)
+            rows.append([name, label, f"{b1['nonocc']:.2f}", f"{b1['all']:.2f}",
+                         f"{b1['disc']:.2f}" if "disc" in b1 else "–", f"{b2['nonocc']:.2f}", f"{b2['all']:.2f}",
+                         f"{av['nonocc']:.3f}", f"{av['all']:.3f}", f"{ratio:.2f}", f"{dt:.1f}"])
+            print(" | ".join(rows[-1]), file=sys.stderr, flush=True)
+    if console is not None:
+        tab = Table(title="Middlebury: bad-t % (invalid = bad), avgerr px; ratio = ours / SGBM bad-1.0 nonocc")
+        for h in hdr:
+            tab.add_column(h, justify="right" if h not in ("scene", "method") else "left")
+        for r in rows:
+            tab.add_row(*r)
+        console.print(tab)
+    else:
+        print("\t".join(hdr))
+        for r in rows:
+            print("\t".join(r))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
