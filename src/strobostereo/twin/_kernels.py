@@ -31,7 +31,7 @@ L_X, L_Y, L_Z, L_RADIUS, L_REFDIST, L_UV, L_TPASS, L_TBLOCK, L_AMBIENT = range(9
 
 # ----------------------------------------------------------------------------------------------
 # camera model
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _distort_jac(x, y, d):
     k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11]
     r2 = x * x + y * y
@@ -51,7 +51,7 @@ def _distort_jac(x, y, d):
     return xd, yd, j11, j12, j21, j22
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def undistort_newton(xd, yd, d, x0, y0):
     """Ideal normalised point whose distortion is (xd, yd); Newton from (x0, y0)."""
     x, y = x0, y0
@@ -69,7 +69,7 @@ def undistort_newton(xd, yd, d, x0, y0):
     return x, y
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def undistort_grid(u, v, cam):
     """Vectorised inverse distortion of pixel positions ``u, v`` (for tests and ground truth)."""
     n = u.size
@@ -86,7 +86,7 @@ def undistort_grid(u, v, cam):
 
 # ----------------------------------------------------------------------------------------------
 # texture
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _bspline_w(t):
     # cubic B-spline weights for taps i-1, i, i+1, i+2 at fractional offset t
     it = 1.0 - t
@@ -97,7 +97,7 @@ def _bspline_w(t):
     return w0, w1, w2, w3
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tex_spline(coef, a, b, a0, b0, da, db, wrap_a):
     """Cubic B-spline texture at surface coordinates (a, b) mm (a periodic when ``wrap_a``)."""
     nb, na = coef.shape
@@ -130,12 +130,12 @@ def tex_spline(coef, a, b, a0, b0, da, db, wrap_a):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _smooth_sign(x, w):
     return math.tanh(x / w)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tex_checker(u, v, sq, w, nsu, nsv, border):
     """Band-limited chessboard in board coordinates (u, v) mm, origin at the first inner corner.
 
@@ -160,7 +160,7 @@ def tex_checker(u, v, sq, w, nsu, nsv, border):
 
 # ----------------------------------------------------------------------------------------------
 # surfaces
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def plane_height(u, v, geo, feats):
     """Height (mm, along the plane normal) of the plate surface at (u, v)."""
     kappa = geo[14]
@@ -179,12 +179,12 @@ def plane_height(u, v, geo, feats):
     return h
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _wrap_pi(a):
     return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def radial_r(cth, sth, th, z, geo, harm, defects, pat):
     """Radius r(θ, z) of a rotating part in its own frame (θ rad, z mm along the axis).
 
@@ -247,7 +247,38 @@ def radial_r(cth, sth, th, z, geo, harm, defects, pat):
     return r
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def radial_grad(th, z, geo, harm, defects):
+    """(∂r/∂θ, ∂r/∂z) of the smooth radial field (no pattern), analytically."""
+    R0 = geo[12]
+    L = 2.0 * geo[13]
+    drdz = geo[14] - geo[15] * 8.0 * z / (L * L)
+    drdth = 0.0
+    cth = math.cos(th)
+    sth = math.sin(th)
+    ck, sk = 1.0, 0.0
+    kprev = 0
+    for i in range(harm.shape[0]):
+        k = int(harm[i, 0])
+        while kprev < k:
+            ck, sk = ck * cth - sk * sth, sk * cth + ck * sth
+            kprev += 1
+        drdth += k * (-harm[i, 1] * sk + harm[i, 2] * ck)
+    for i in range(defects.shape[0]):
+        dth = _wrap_pi(th - defects[i, 0])
+        ds = R0 * dth
+        dz = z - defects[i, 1]
+        s2 = defects[i, 3] ** 2
+        z2 = defects[i, 4] ** 2
+        q = ds * ds / (2.0 * s2) + dz * dz / (2.0 * z2)
+        if q < 40.0:
+            e = defects[i, 2] * math.exp(-q)
+            drdth += e * ds * R0 / s2
+            drdz += e * dz / z2
+    return drdth, drdz
+
+
+@njit(cache=True, error_model="numpy")
 def radial_grid(th, zs, geo, harm, defects, pat):
     """r(θ, z) on a grid (len(zs), len(th)) — for the analytic form truth."""
     out = np.empty((zs.size, th.size))
@@ -257,7 +288,7 @@ def radial_grid(th, zs, geo, harm, defects, pat):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cyl_f(t, p1, p2, pa, d1, d2, da, cphi, sphi, geo, harm, defects, pat):
     x = p1 + t * d1
     y = p2 + t * d2
@@ -268,11 +299,12 @@ def _cyl_f(t, p1, p2, pa, d1, d2, da, cphi, sphi, geo, harm, defects, pat):
     # part angle θ = world angle − φ (the part has turned by φ)
     cth = cw * cphi + sw * sphi
     sth = sw * cphi - cw * sphi
-    th = math.atan2(sth, cth)
+    # θ itself is needed only by dents and patterns (harmonics use cos/sin directly)
+    th = math.atan2(sth, cth) if (defects.shape[0] > 0 or pat[0] != 0.0) else 0.0
     return rho - radial_r(cth, sth, th, z, geo, harm, defects, pat), th, z
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _root(fa, fb, ta, tb, kind, p0, p1, p2, d0, d1, d2, cphi, sphi, geo, harm, defects, pat):
     # Illinois false position on a bracket with fa > 0 >= fb
     th = 0.0
@@ -299,7 +331,7 @@ def _root(fa, fb, ta, tb, kind, p0, p1, p2, d0, d1, d2, cphi, sphi, geo, harm, d
     return t, th, z
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _eval_f(t, kind, p0, p1, p2, d0, d1, d2, cphi, sphi, geo, harm, defects, pat):
     if kind == 1:
         return _cyl_f(t, p0, p1, p2, d0, d1, d2, cphi, sphi, geo, harm, defects, pat)
@@ -310,7 +342,7 @@ def _eval_f(t, kind, p0, p1, p2, d0, d1, d2, cphi, sphi, geo, harm, defects, pat
     return w - plane_height(u, v, geo, harm), u, v
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def intersect(ox, oy, oz, dx, dy, dz, kind, geo, harm, defects, pat, nmarch, cphi, sphi):
     """First hit of the ray o + t·d (world). Returns (hit, t, a, b) with (a, b) surface coordinates:
     (θ rad, z mm) for kind 1, (u, v) mm for kind 0. For kind 0 ``harm`` holds the plate features."""
@@ -370,7 +402,6 @@ def intersect(ox, oy, oz, dx, dy, dz, kind, geo, harm, defects, pat, nmarch, cph
     tb = (-qb - math.sqrt(disc_i)) / qa if disc_i >= 0.0 else -qb / qa
     if ta < 0.0:
         return False, 0.0, 0.0, 0.0
-    fa, th, z = _cyl_f(ta, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
     if nmarch <= 1 and disc_i >= 0.0:
         # smooth part: safeguarded Newton from the nominal cylinder, using dρ/dt (∂r/∂t is tiny)
         disc_n = qb * qb - qa * (pp - geo[12] * geo[12])
@@ -391,19 +422,23 @@ def intersect(ox, oy, oz, dx, dy, dz, kind, geo, harm, defects, pat, nmarch, cph
             tn = t - f / drho
             if not (tn >= lo and tn <= hi):
                 break
-            if abs(tn - t) < 1e-11:
-                t = tn
+            t = tn
+            if abs(f / drho) < 1e-10:
                 ok = True
                 break
-            t = tn
-        if ok:
-            f, th, z = _cyl_f(t, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
-        else:
+        if not ok:
+            fa, _, _ = _cyl_f(ta, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
             fb, _, _ = _cyl_f(tb, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
-            if fb > 0.0:
+            if fb > 0.0 or fa < 0.0:
                 return False, 0.0, 0.0, 0.0
             t, th, z = _root(fa, fb, ta, tb, 1, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
+        # part-frame angle of the hit
+        x = p0 + t * q0
+        y = p1 + t * q1
+        z = p2 + t * q2
+        th = math.atan2(y * cphi - x * sphi, x * cphi + y * sphi)
     else:
+        fa, th, z = _cyl_f(ta, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
         found = False
         n = max(nmarch, 1)
         tprev, fprev = ta, fa
@@ -424,13 +459,15 @@ def intersect(ox, oy, oz, dx, dy, dz, kind, geo, harm, defects, pat, nmarch, cph
     return True, t, th, z
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat):
     """Unit outward normal (world) at surface coordinates (a, b) by central differences of the field.
 
     Across a wall (a step in the field) the difference quotient is large, so the normal turns into
     the wall, as it should."""
     h = 2e-4
+    if kind == 0 and geo[16] == geo[17]:
+        return geo[9], geo[10], geo[11]
     if kind == 0:
         hu = (plane_height(a + h, b, geo, harm) - plane_height(a - h, b, geo, harm)) / (2 * h)
         hv = (plane_height(a, b + h, geo, harm) - plane_height(a, b - h, geo, harm)) / (2 * h)
@@ -439,16 +476,20 @@ def surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat):
         nz = geo[11] - hu * geo[5] - hv * geo[8]
     else:
         R0 = geo[12]
-        dth = h / R0
         th = a
         z = b
-        rp = radial_r(math.cos(th + dth), math.sin(th + dth), th + dth, z, geo, harm, defects, pat)
-        rm = radial_r(math.cos(th - dth), math.sin(th - dth), th - dth, z, geo, harm, defects, pat)
-        r0 = radial_r(math.cos(th), math.sin(th), th, z, geo, harm, defects, pat)
-        rzp = radial_r(math.cos(th), math.sin(th), th, z + h, geo, harm, defects, pat)
-        rzm = radial_r(math.cos(th), math.sin(th), th, z - h, geo, harm, defects, pat)
-        drdth = (rp - rm) / (2 * dth)
-        drdz = (rzp - rzm) / (2 * h)
+        if pat[0] == 0.0:
+            drdth, drdz = radial_grad(th, z, geo, harm, defects)
+            r0 = R0 + geo[18]  # slope/r: the µm-level form error in r changes it by < 1e-6
+        else:
+            dth = h / R0
+            rp = radial_r(math.cos(th + dth), math.sin(th + dth), th + dth, z, geo, harm, defects, pat)
+            rm = radial_r(math.cos(th - dth), math.sin(th - dth), th - dth, z, geo, harm, defects, pat)
+            r0 = radial_r(math.cos(th), math.sin(th), th, z, geo, harm, defects, pat)
+            rzp = radial_r(math.cos(th), math.sin(th), th, z + h, geo, harm, defects, pat)
+            rzm = radial_r(math.cos(th), math.sin(th), th, z - h, geo, harm, defects, pat)
+            drdth = (rp - rm) / (2 * dth)
+            drdz = (rzp - rzm) / (2 * h)
         # world angle of the point
         thw = th
         cw = math.cos(thw) * cphi - math.sin(thw) * sphi
@@ -468,7 +509,7 @@ def surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat):
     return nx / nn, ny / nn, nz / nn
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shade(kind, a, b, px, py, pz, dx, dy, dz, cphi, sphi, geo, harm, defects, pat, tex, texp, mat, light):
     """Radiance (relative: 1 = white Lambertian facing the strobe at the reference distance)."""
     nx, ny, nz = surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat)
@@ -492,11 +533,10 @@ def shade(kind, a, b, px, py, pz, dx, dy, dz, cphi, sphi, geo, harm, defects, pa
     ry = 2.0 * ndv * ny - vy
     rz = 2.0 * ndv * nz - vz
     c = rx * lx + ry * ly + rz * lz
-    c = min(1.0, max(-1.0, c))
-    psi = math.acos(c)
     alpha = light[L_RADIUS] / dist
     sig2 = mat[M_SIG_R] ** 2 + alpha * alpha
-    lobe = math.exp(-psi * psi / (2.0 * sig2)) / (2.0 * sig2)
+    # spherical Gaussian exp((c−1)/σ²)/(2πσ²)·π ≈ Gaussian in the angle ψ of width σ (c = cos ψ)
+    lobe = math.exp((c - 1.0) / sig2) / (2.0 * sig2)
     # texture value in [0, 1] at the surface coordinates
     tk = mat[M_TEXKIND]
     if tk == 1.0:
@@ -521,7 +561,7 @@ def shade(kind, a, b, px, py, pz, dx, dy, dz, cphi, sphi, geo, harm, defects, pa
     return alb * cos_i * fall + spec + light[L_AMBIENT]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def render_view(cam, Rcw, C, W, H, kind, geo, harm, defects, pat, nmarch, tex, texp, mat, light,
                 samples, phi0, background, out_rad, out_depth, out_a, out_b, out_vis):
     """Render one camera: mean radiance over ``samples`` per pixel, and the truth of the centre ray."""

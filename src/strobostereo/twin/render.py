@@ -35,6 +35,7 @@ MATERIAL_TABLE = {
     "board": (0.05, 0.90, 0.02, 0.30, 0.0, 0.3, 1.0),        # printed target (texture = checker)
 }
 AMBIENT_REL = 0.002  # stray room light per 2 ms of exposure, relative to the white level
+BOARD_EDGE_PX = 2.0  # tanh edge width of the printed squares (print + lens blur, ~Airy radius at f/8), object px
 
 
 @dataclass
@@ -137,7 +138,7 @@ def render_frame(rig: Rig, scene: Scene, angle_deg: float = 0.0, rpm: float = 90
         scene.check_in_view(rig, poses[pidx])
         coef, texp = scene.texture()
         texp = texp.copy()
-        texp[1] = 0.5 * pix  # edge softness: half an object pixel (band-limited for 3×3 sampling)
+        texp[1] = BOARD_EDGE_PX * pix  # soft printed edge, band-limited for 3×3 sampling
     else:
         scene.check_in_view(rig)
         geo = scene.geo

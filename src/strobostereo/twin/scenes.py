@@ -189,11 +189,11 @@ class BoardPose(_P):
 
 
 class BoardParams(_P):
-    pattern: list[int] = Field(default_factory=lambda: [9, 6], description="inner corners [cols, rows]")
+    pattern: list[int] = Field(default_factory=lambda: [11, 8], description="inner corners [cols, rows]")
     square_mm: float = Field(default=1.5, gt=0)
     poses: list[BoardPose] | None = None
     n_poses: int = Field(default=12, ge=1, le=500)
-    tilt_max_deg: float = Field(default=30.0, ge=0, lt=70)
+    tilt_max_deg: float = Field(default=35.0, ge=0, lt=70)
     pose_seed: int = Field(default=0, ge=0)
 
     @field_validator("pattern")

@@ -1,0 +1,84 @@
+"""Digital twin must-shows: geometric consistency, calibration recovery, glare vs UV."""
+
+import cv2
+import numpy as np
+import pytest
+
+from strobostereo.twin import load_rig, make_scene, render_frame
+from strobostereo.twin.checks import residual_shift_px, warp_right_to_left
+
+
+@pytest.mark.parametrize("name", ["plate", "gauge-pin"])
+def test_warp_right_into_left_through_true_depth(name):
+    # issue 6: residual shift below 0.005 px rms on speckle (spline resampling, not cv2.remap)
+    rig = load_rig("default", scale=0.25)
+    sc = make_scene(name, speckle_mm=4 * rig.object_pixel_mm())
+    fr = render_frame(rig, sc, angle_deg=30.0, noise=False)
+    warped, valid = warp_right_to_left(fr, rig)
+    if name == "gauge-pin":
+        th = (fr.surface_left[..., 0] + 180) % 360 - 180 - 30.0
+        valid &= np.abs((th + 180) % 360 - 180) < 60  # the side both cameras see at < 60° from the normal
+    s = residual_shift_px(fr.radiance_left, warped, valid, block=12)
+    assert len(s) >= 30
+    rms = np.sqrt((s ** 2).mean(0))
+    assert np.all(rms < 0.005), rms
+    # the check can fail: a depth error of 0.05 % (~70 µm) shows up as a large shift
+    fr.depth_left_mm = fr.depth_left_mm * 1.0005
+    w2, v2 = warp_right_to_left(fr, rig, occlusion_tol_mm=None)
+    s2 = residual_shift_px(fr.radiance_left, w2, v2 & valid, block=12)
+    assert np.sqrt((s2 ** 2).mean()) > 0.05
+
+
+@pytest.mark.slow
+def test_calibrating_board_renders_recovers_the_rig():
+    # issue 6: plain OpenCV on rendered boards recovers fx within 0.05 % and the baseline within 0.02 mm
+    rig = load_rig("default", scale=0.375)
+    sc = make_scene("board", n_poses=10)
+    cal = rig.calibration()
+    cols, rows = sc.params["pattern"]
+    obj = np.zeros((rows * cols, 3), np.float32)
+    obj[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * sc.params["square_mm"]
+    objs, L, R = [], [], []
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-5)
+    for i in range(10):
+        fr = render_frame(rig, sc, trigger_index=i, noise=False)
+        pts = []
+        for img in (fr.pair.left, fr.pair.right):
+            g8 = (img.astype(np.float32) * (255 / 4095)).astype(np.uint8)
+            found, c = cv2.findChessboardCorners(g8, (cols, rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+            assert found
+            pts.append(cv2.cornerSubPix(img.astype(np.float32), c, (5, 5), (-1, -1), crit))
+        objs.append(obj)
+        L.append(pts[0])
+        R.append(pts[1])
+    size = rig.image_size
+    _, Kl, dl, _, _ = cv2.calibrateCamera(objs, L, size, None, None)
+    _, Kr, dr, _, _ = cv2.calibrateCamera(objs, R, size, None, None)
+    res = cv2.stereoCalibrate(objs, L, R, Kl, dl, Kr, dr, size, flags=cv2.CALIB_FIX_INTRINSIC,
+                              criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 200, 1e-10))
+    T = res[6]
+    assert abs(Kl[0, 0] / cal.left.fx - 1) < 5e-4
+    assert abs(Kr[0, 0] / cal.right.fx - 1) < 5e-4
+    assert abs(np.linalg.norm(T) - cal.baseline_mm) < 0.02
+
+
+def test_glare_saturates_under_white_and_is_textured_under_uv():
+    rig = load_rig("default", scale=0.25)
+    sc = make_scene("gauge-pin", material="fluorescent", speckle_mm=4 * rig.object_pixel_mm())
+    white = render_frame(rig, sc, lighting="white", seed=1)
+    uv = render_frame(rig, sc, lighting="uv", seed=1)
+    dn_max = 4095
+    sat = white.pair.left == dn_max
+    # a band: saturated columns along the whole visible axis
+    cols = np.nonzero(sat.mean(0) > 0.8)[0]
+    assert 1 <= len(cols) <= 0.2 * sat.shape[1]
+    band = np.zeros_like(sat)
+    band[:, cols] = True
+    band &= sat
+    assert band.sum() > 0.5 * len(cols) * sat.shape[0] * white.visible_left[:, cols].mean()
+    # under UV the same pixels are not saturated and carry the particle texture
+    u = uv.pair.left[band].astype(float)
+    assert (u == dn_max).mean() < 0.001
+    g = 4095 / 10500
+    noise = np.sqrt(u.mean() * g + (7 * g) ** 2)  # shot + read noise in DN
+    assert u.std() > 5 * noise
