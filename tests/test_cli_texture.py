@@ -98,3 +98,15 @@ def test_map_groove_json(tmp_path, capsys):
     assert main(["texture", str(p), "--groove", "A1", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["parameters"]["groove_depth"]["value"] == pytest.approx(2.0, abs=1e-9)
+
+
+def test_x3p_profile_file(tmp_path, capsys):
+    import x3pio
+
+    x = np.arange(8000) * 0.0005
+    p = tmp_path / "prf.x3p"
+    x3pio.write(p, np.sin(2 * np.pi * x / 0.1) * 1e-6, x_scale=0.5e-6)
+    assert main(["texture", str(p), "--lc-mm", "0.8", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["settings"]["kind"] == "profile"
+    assert doc["parameters"]["Rq"]["value"] == pytest.approx(1 / np.sqrt(2), rel=1e-3)

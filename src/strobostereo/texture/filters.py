@@ -264,6 +264,16 @@ def robust_gaussian_mean_line(
 
 # --- areal Gaussian (ISO 16610-61) -----------------------------------------------------------------
 
+def _sep_conv(a, k, axis):
+    """1-D convolution along ``axis`` with zero padding, 'same' size; FFT (overlap-add) for long kernels."""
+    if k.size <= 64:
+        return ndimage.convolve1d(a, k, axis=axis, mode="constant", cval=0.0)
+    from scipy.signal import oaconvolve
+
+    kk = k[None, :] if axis == 1 else k[:, None]
+    return oaconvolve(a, kk, mode="same", axes=axis)
+
+
 def areal_gaussian(height_um, dx_mm: float, dy_mm: float, cutoff_mm: float, mask=None, truncate: float = 1.0) -> np.ndarray:
     """ISO 16610-61 areal Gaussian (L-filter mean surface), NaN-aware.
 
@@ -283,8 +293,8 @@ def areal_gaussian(height_um, dx_mm: float, dy_mm: float, cutoff_mm: float, mask
     wv = valid.astype(float)
     kx = gaussian_weights(dx_mm, cutoff_mm, truncate)
     ky = gaussian_weights(dy_mm, cutoff_mm, truncate)
-    num = ndimage.convolve1d(ndimage.convolve1d(zf, kx, axis=1, mode="constant"), ky, axis=0, mode="constant")
-    den = ndimage.convolve1d(ndimage.convolve1d(wv, kx, axis=1, mode="constant"), ky, axis=0, mode="constant")
+    num = _sep_conv(_sep_conv(zf, kx, 1), ky, 0)
+    den = _sep_conv(_sep_conv(wv, kx, 1), ky, 0)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = num / den
     out[den < 1e-12] = np.nan

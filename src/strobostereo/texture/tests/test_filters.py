@@ -131,3 +131,18 @@ def test_select_cutoff_converges():
     assert select_cutoff(z, dx) == 0.08
     z = 8.0 * np.sin(2 * np.pi * x / 0.6)  # Ra(λc 0.8) ≈ 3.6 µm → 2.5 mm, then Ra ≈ 5.1 µm → stays
     assert select_cutoff(z, dx) == 2.5
+
+
+def test_areal_gaussian_fft_path_matches_direct():
+    from scipy import ndimage
+
+    rng = np.random.default_rng(2)
+    z = rng.normal(size=(90, 110))
+    z[20:25, 30:40] = np.nan
+    dx = 0.002
+    out = areal_gaussian(z, dx, dx, 0.25)  # 251-tap kernel: overlap-add FFT path
+    k = gaussian_weights(dx, 0.25)
+    v = np.isfinite(z)
+    zf = np.where(v, z, 0.0)
+    c = lambda a: ndimage.convolve1d(ndimage.convolve1d(a, k, axis=1, mode="constant"), k, axis=0, mode="constant")
+    np.testing.assert_allclose(out, c(zf) / c(v.astype(float)), rtol=1e-9, atol=1e-12)

@@ -113,3 +113,18 @@ def test_csv_bad_input(tmp_path, text, msg):
     p.write_text(text)
     with pytest.raises(InputError, match=msg):
         read_profile_csv(p)
+
+
+def test_x3p_profile_feature(tmp_path):
+    import x3pio
+
+    from strobostereo.io.x3p import read_x3p_profile
+
+    z = np.sin(np.arange(300) * 0.05)
+    p = tmp_path / "prf.x3p"
+    x3pio.write(p, z * 1e-6, x_scale=0.5e-6)
+    prof = read_x3p_profile(p)
+    np.testing.assert_allclose(prof.z_um, z, rtol=1e-12, atol=1e-12)
+    assert prof.dx_mm == pytest.approx(0.0005)
+    with pytest.raises(InputError, match="profile file, not an areal"):
+        read_x3p(p)
