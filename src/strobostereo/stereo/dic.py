@@ -28,6 +28,7 @@ import heapq
 import math
 from dataclasses import dataclass
 
+import cv2
 import numba as nb
 import numpy as np
 from scipy import ndimage
@@ -391,7 +392,15 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
                 fr_s[:-k] = fr[k:]
             else:
                 fr_s[-k:] = fr[:k]
-        seed, _ = match_sgbm(fl, fr_s, min_disparity, max_disparity, block_size=seed_block)
+        if fl.size > 400_000:
+            # the seed only has to be within a few px (IC-GN's basin): SGBM at half resolution,
+            # 8× cheaper (pixels × disparities), then doubled
+            hl = cv2.pyrDown(np.nan_to_num(fl).astype(np.float32))
+            hr = cv2.pyrDown(np.nan_to_num(fr_s).astype(np.float32))
+            sh, _ = match_sgbm(hl, hr, min_disparity / 2.0, max_disparity / 2.0, block_size=seed_block)
+            seed = 2.0 * cv2.resize(sh, (W, H), interpolation=cv2.INTER_NEAREST)
+        else:
+            seed, _ = match_sgbm(fl, fr_s, min_disparity, max_disparity, block_size=seed_block)
     seed = np.asarray(seed, np.float64)
     coef_l = bspline_coefficients(fl)
     gx, gy = bspline_gradients(coef_l)

@@ -20,6 +20,19 @@ def speckle(shape, sigma_px=1.5, seed=0):
     return (s - s.min()) / (s.max() - s.min())
 
 
+def dic_speckle(shape, size_px=4.0, edge_px=0.8, seed=0):
+    """DIC-style speckle in 0..1 (iDICs Good Practices: 3–5 px speckles, ~50 % coverage, soft edges).
+
+    Gaussian-filtered white noise is squashed by a tanh (≈ binary blobs of ``size_px``, half the area
+    dark), then blurred by ``edge_px`` so that the edges are soft and the image is band-limited.
+    """
+    rng = np.random.default_rng(seed)
+    g = ndimage.gaussian_filter(rng.standard_normal(shape), size_px / 2.5)
+    b = 0.5 * (1 + np.tanh(2.5 * g / g.std()))
+    s = ndimage.gaussian_filter(b, edge_px)
+    return (s - s.min()) / (s.max() - s.min())
+
+
 def shifted_pair(shape=(160, 224), d0=10.3, slope=0.0, noise=0.005, seed=0):
     """Left/right pair with known left-view disparity d(x) = d0 + slope·x (left x ↔ right x − d).
 
