@@ -255,3 +255,14 @@ def test_plan_for_another_encoder_is_refused(tmp_path):
             acquire(w, rig.controller, rig.cameras, plan)
     finally:
         rig.close()
+
+
+def test_flash_off_its_plan_slot_is_flagged(tmp_path, monkeypatch):
+    import strobostereo.devices.emulator as emu_mod
+
+    monkeypatch.setattr(emu_mod, "FIRE_LATENCY_S", 1e-3)  # a sluggish output stage: 1 ms late
+    cfg = _cfg(n=4, rpm=600.0)
+    w, rep, _ = _run(tmp_path, cfg)
+    off = [e for e in w.manifest.events if e["kind"] == "angle_off_plan"]
+    assert len(off) == 4 and all(abs(e["counts"] - 82) <= 1 for e in off)  # 10 rev/s · 8192 · 1 ms
+    assert rep.max_count_error >= 81 and "max |count − plan| 8" in rep.summary()

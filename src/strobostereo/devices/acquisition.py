@@ -180,6 +180,11 @@ def _one_pass(writer, controller, cameras, names, plan, remaining: Sequence[Plan
                 info.update(extra(fire, frames))
             writer.add(pair, **info)
             written.append(info)
+            off = rev * plan.counts_per_rev + fire.encoder_count - (slot.revolution * plan.counts_per_rev + slot.encoder_count)
+            if abs(off) > 1:  # the hardware fired off its compare: keep the frame, flag its angle
+                writer.event("angle_off_plan", trigger_index=fire.trigger_index, plan_index=slot.plan_index,
+                             counts=off, session=session["session"],
+                             detail=f"flash latched {off:+d} counts from its plan slot (more than one count)")
             if on_frame is not None:
                 on_frame(len(writer.plan_indices), len(by_index))
 
