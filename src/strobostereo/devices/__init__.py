@@ -4,7 +4,7 @@
 """
 
 from strobostereo.devices.acquisition import AcquisitionPlan, AcquisitionReport, PlannedFlash, acquire, plan_from_schedule
-from strobostereo.devices.base import CameraBase, Device
+from strobostereo.devices.base import CameraBase, Device, StrobeControllerBase
 from strobostereo.devices.pairing import TriggerPairer
 from strobostereo.devices.protocols import (
     Camera,
@@ -22,7 +22,7 @@ from strobostereo.devices.spindle import VirtualSpindle
 
 __all__ = [
     "AcquisitionPlan", "AcquisitionReport", "PlannedFlash", "acquire", "plan_from_schedule",
-    "CameraBase", "Device", "TriggerPairer",
+    "CameraBase", "Device", "StrobeControllerBase", "TriggerPairer",
     "Camera", "CameraFrame", "DeviceDisconnected", "DeviceError", "Encoder", "FireEvent", "FlashCommand",
     "Spindle", "StrobeController",
     "SIM_RIG", "Rig", "RigConfig", "load_rig_config", "open_rig", "parse_rig", "VirtualSpindle",

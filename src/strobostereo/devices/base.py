@@ -131,3 +131,66 @@ class CameraBase(Device):
 
     def _do_grab(self, timeout_s: float):
         raise NotImplementedError
+
+
+class StrobeControllerBase(Device):
+    """Strobe controller contract on top of :class:`Device`: the table is checked here, once for
+    every backend, before ``_do_arm`` sends it to the hardware."""
+
+    counts_per_rev: int = 0
+
+    def arm(self, flashes, *, pulse_width_us: float, base_trigger: int = 0) -> None:
+        flashes = list(flashes)
+        if not flashes:
+            raise DeviceError(f"{self.name}: empty flash table")
+        if not pulse_width_us > 0:
+            raise DeviceError(f"{self.name}: pulse width must be > 0 µs, got {pulse_width_us}")
+        cpr = self.counts_per_rev
+        prev = None
+        for k, f in enumerate(flashes):
+            if f.revolution < 0 or (cpr and not 0 <= f.encoder_count < cpr):
+                raise DeviceError(f"{self.name}: entry {k} needs revolution >= 0 and 0 <= count < {cpr}")
+            pos = (f.revolution, f.encoder_count)
+            if prev is not None and pos <= prev:
+                raise DeviceError(f"{self.name}: entries must increase in (revolution, count); entry {k} does not")
+            prev = pos
+        self.initialize()
+        self._do_arm(flashes, float(pulse_width_us), int(base_trigger))
+        self._enabled = True
+
+    def disarm(self) -> None:
+        self._enabled = False
+        self._do_disarm()
+
+    def poll(self, timeout_s: float):
+        return self._do_poll(float(timeout_s))
+
+    def status(self) -> dict:
+        return self._do_status()
+
+    def trigger_count(self) -> int:
+        return self._do_trigger_count()
+
+    def errors(self) -> list[str]:
+        return self._do_errors()
+
+    def _do_disable(self) -> None:  # shutdown() of an armed controller disarms it: no stray flashes
+        self._do_disarm()
+
+    def _do_arm(self, flashes, pulse_width_us: float, base_trigger: int) -> None:
+        raise NotImplementedError
+
+    def _do_disarm(self) -> None:
+        raise NotImplementedError
+
+    def _do_poll(self, timeout_s: float):
+        raise NotImplementedError
+
+    def _do_status(self) -> dict:
+        raise NotImplementedError
+
+    def _do_trigger_count(self) -> int:
+        raise NotImplementedError
+
+    def _do_errors(self) -> list[str]:
+        raise NotImplementedError

@@ -14,11 +14,11 @@ import serial
 
 from strobostereo.core.errors import InputError
 from strobostereo.devices import serial_protocol as sp
-from strobostereo.devices.base import Device
+from strobostereo.devices.base import StrobeControllerBase
 from strobostereo.devices.protocols import DeviceDisconnected, DeviceError, FireEvent, FlashCommand
 
 
-class SerialStrobeController(Device):
+class SerialStrobeController(StrobeControllerBase):
     """Strobe + encoder controller on a serial port.
 
     Parameters
@@ -114,9 +114,7 @@ class SerialStrobeController(Device):
         return reply
 
     # --- StrobeController -----------------------------------------------------------------
-    def arm(self, flashes: Sequence[FlashCommand], *, pulse_width_us: float, base_trigger: int = 0) -> None:
-        if not flashes:
-            raise DeviceError(f"{self.name}: empty flash table")
+    def _do_arm(self, flashes: Sequence[FlashCommand], pulse_width_us: float, base_trigger: int) -> None:
         self._cmd(f"PULSE {pulse_width_us:.3f}")
         self._cmd("CLR")
         for f in flashes:
@@ -124,14 +122,12 @@ class SerialStrobeController(Device):
         while not self._events.empty():  # stale events from an earlier run
             self._events.get_nowait()
         self._cmd(f"ARM {int(base_trigger)}")
-        self._enabled = True
 
-    def disarm(self) -> None:
+    def _do_disarm(self) -> None:
         if not self._dead:
             self._cmd("DISARM")
-        self._enabled = False
 
-    def poll(self, timeout_s: float) -> FireEvent | str | None:
+    def _do_poll(self, timeout_s: float) -> FireEvent | str | None:
         try:
             body = self._events.get(timeout=timeout_s)
         except queue.Empty:
@@ -146,7 +142,7 @@ class SerialStrobeController(Device):
             return "done"
         return " ".join(parts[1:])  # ERR / LINKERR: the caller records it
 
-    def status(self) -> dict[str, Any]:
+    def _do_status(self) -> dict[str, Any]:
         parts = self._cmd("STAT").split()[2:]
         out: dict[str, Any] = {}
         for p in parts:
@@ -154,10 +150,10 @@ class SerialStrobeController(Device):
             out[k] = int(v) if v.lstrip("-").isdigit() else v
         return out
 
-    def trigger_count(self) -> int:
+    def _do_trigger_count(self) -> int:
         return int(self._cmd("TRIG").split()[2])
 
-    def errors(self) -> list[str]:
+    def _do_errors(self) -> list[str]:
         rest = self._cmd("ERR").split()[2:]
         return [] if rest == ["none"] else rest
 

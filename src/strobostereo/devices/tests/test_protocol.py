@@ -48,5 +48,12 @@ def test_emulator_answers_bad_checksum_and_unknown_command():
             assert _ask(fd, sp.encode("ADD x 1")).startswith("ERR E03")
             assert _ask(fd, sp.encode("CPR 8192")).startswith("ERR E03")  # the encoder decodes 4096
             assert _ask(fd, sp.encode("ID")) == "OK ID strobostereo-fw 1 CPR=4096 MAX=4096"
+            # the firmware checks the table itself too (the host's checks are not the only line)
+            assert _ask(fd, sp.encode("PULSE 0")).startswith("ERR E03")
+            assert _ask(fd, sp.encode("ADD 0 100")) == "OK ADD 0"
+            assert "increase" in _ask(fd, sp.encode("ADD 0 50"))
+            assert _ask(fd, sp.encode("ADD 0 4096")).startswith("ERR E03")
+            assert _ask(fd, sp.encode("ADD 0 200 150")).startswith("ERR E03")  # camera lead before the last flash
+            assert _ask(fd, sp.encode("ADD 1 0 100")) == "OK ADD 1"
         finally:
             os.close(fd)
