@@ -41,7 +41,8 @@ def _run(tmp_path, cfg, faults=None, name="run", writer=None):
     w = writer or RunWriter.create(tmp_path / name, rig=cfg.model_dump(mode="json"), plan=plan_d)
     rig = open_rig(cfg, sim_faults=faults)
     try:
-        rep = acquire(w, rig.controller, rig.cameras, plan_from_schedule(w.manifest.plan))
+        # simulated frames are ready at the flash: a short settle after DONE is enough
+        rep = acquire(w, rig.controller, rig.cameras, plan_from_schedule(w.manifest.plan), settle_s=0.3)
     finally:
         rig.close()
     return w, rep, rig
