@@ -24,7 +24,16 @@ at the solution, ``cov = s² (JᵀJ)⁻¹`` (:func:`joint_standard_errors`).
 ``epipolar_px`` (mean/max |y_left − y_right| of the rectified corners).
 """
 
-from strobostereo.calibration.rectify import Rectification, epipolar_error, rectify_points, rectify_stereo, remap, undistort
+from strobostereo.calibration.rectify import (
+    Rectification,
+    RectificationGeometry,
+    epipolar_error,
+    rectification_geometry,
+    rectify_points,
+    rectify_stereo,
+    remap,
+    undistort,
+)
 from strobostereo.calibration.stereo import (
     FIX_FLAGS,
     MODELS,
@@ -47,5 +56,6 @@ __all__ = [
     "FIX_FLAGS", "MODELS", "CalibrationResult", "ImagePair", "ViewData", "ViewDetection",
     "build_views", "calibrate", "calibrate_folder", "detect_pairs", "joint_standard_errors",
     "pair_images", "solve_stereo",
-    "Rectification", "epipolar_error", "rectify_points", "rectify_stereo", "remap", "undistort",
+    "Rectification", "RectificationGeometry", "epipolar_error", "rectification_geometry", "rectify_points",
+    "rectify_stereo", "remap", "undistort",
 ]

@@ -78,6 +78,28 @@ def rectify_stereo(calib: StereoCalibration, alpha: float = -1.0, zero_disparity
     return Rectification(R1, R2, P1, P2, Q, out_size, ml, mr, bool(vertical))
 
 
+@dataclass(frozen=True)
+class RectificationGeometry:
+    """The rectifying rotations and projections of :func:`rectify_stereo`, without the maps."""
+
+    R1: np.ndarray
+    R2: np.ndarray
+    P1: np.ndarray
+    P2: np.ndarray
+    Q: np.ndarray
+    vertical: bool
+
+
+def rectification_geometry(calib: StereoCalibration, alpha: float = -1.0,
+                           zero_disparity: bool = False) -> RectificationGeometry:
+    """``cv2.stereoRectify`` as in :func:`rectify_stereo`, skipping the (costly) pixel maps."""
+    flags = cv2.CALIB_ZERO_DISPARITY if zero_disparity else 0
+    R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
+        calib.left.camera_matrix, calib.left.dist_coeffs, calib.right.camera_matrix, calib.right.dist_coeffs,
+        calib.image_size, calib.R, calib.T.reshape(3, 1), flags=flags, alpha=alpha)
+    return RectificationGeometry(R1, R2, P1, P2, Q, bool(abs(P2[1, 3]) > abs(P2[0, 3])))
+
+
 def remap(img: np.ndarray, map_x: np.ndarray, map_y: np.ndarray, method: str = "spline",
           cval: float = np.nan) -> np.ndarray:
     """Resample ``img`` at (map_x, map_y); pixels that fall outside become ``cval`` (float output)."""
@@ -96,8 +118,11 @@ def remap(img: np.ndarray, map_x: np.ndarray, map_y: np.ndarray, method: str = "
     return out
 
 
-def rectify_points(points_px: np.ndarray, calib: StereoCalibration, rect: Rectification, side: str) -> np.ndarray:
-    """Map distorted image points (N, 2) of one camera into its rectified image (px)."""
+def rectify_points(points_px: np.ndarray, calib: StereoCalibration, rect, side: str) -> np.ndarray:
+    """Map distorted image points (N, 2) of one camera into its rectified image (px).
+
+    ``rect`` is a :class:`Rectification` or :class:`RectificationGeometry`.
+    """
     cam = calib.left if side == "left" else calib.right
     Rr, P = (rect.R1, rect.P1) if side == "left" else (rect.R2, rect.P2)
     pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
@@ -108,7 +133,7 @@ def rectify_points(points_px: np.ndarray, calib: StereoCalibration, rect: Rectif
     return out.reshape(-1, 2)
 
 
-def epipolar_error(calib: StereoCalibration, rect: Rectification, left_points: list, right_points: list) -> dict:
+def epipolar_error(calib: StereoCalibration, rect, left_points: list, right_points: list) -> dict:
     """Epipolar check of a rectification on matched points (e.g. board corners).
 
     After rectification matching points share a row (a column when the baseline is vertical);

@@ -369,9 +369,9 @@ def calibrate(detections: Sequence[ViewDetection], image_size: tuple[int, int], 
         _solve_pose(v, calib.left, calib.right, calib.R, calib.T)
     _, stereo_flags = parse_flags(model, fix)
     std = joint_standard_errors(views, calib, stereo_flags, model)
-    from strobostereo.calibration.rectify import epipolar_error, rectify_stereo
+    from strobostereo.calibration.rectify import epipolar_error, rectification_geometry
 
-    rect = rectify_stereo(calib)
+    rect = rectification_geometry(calib)  # R1, R2, P1, P2 only: the maps are not needed here
     epi = epipolar_error(calib, rect, [v.left_px for v in views], [v.right_px for v in views])
     meta = {
         "board": {"kind": board.kind, "cols": board.cols, "rows": board.rows, "square_mm": board.square_mm},
@@ -525,7 +525,7 @@ def _joint_standard_errors(views, calib, flags) -> dict:
     dof = max(r0.size - J.shape[1], 1)
     s2 = float(r0 @ r0) / dof
     # Column scaling keeps JᵀJ well conditioned (focal lengths ~1e3 beside k3 ~1e-1).
-    scale = np.linalg.norm(J, axis=0)
+    scale = np.sqrt(np.einsum("ij,ij->j", J, J))
     scale[scale == 0] = 1.0
     Js = J / scale
     cov_free = np.linalg.pinv(Js.T @ Js) / np.outer(scale, scale) * s2
