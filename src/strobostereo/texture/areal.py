@@ -136,7 +136,7 @@ def prepare(hmap: HeightMap, level: str = "plane", mask=None) -> np.ndarray:
 _FM = {"reassoc", "contract", "arcp", "nsz"}
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, error_model="numpy")
 def _moments(z):
     f = z.ravel()
     n = 0.0
@@ -167,6 +167,8 @@ def _moments(z):
 def height_parameters(z_ref: np.ndarray) -> dict:
     """Sa, Sq, Sp, Sv, Sz, Ssk, Sku of referred heights (NaN = invalid)."""
     n, sa, m2, m3, m4, mx, mn = _moments(np.ascontiguousarray(z_ref))
+    if n == 0:
+        _no_valid()
     sq = math.sqrt(m2)
     return {"Sa": sa, "Sq": sq, "Sp": mx, "Sv": -mn, "Sz": mx - mn,
             "Ssk": m3 / sq**3 if sq > 0 else math.nan, "Sku": m4 / sq**4 if sq > 0 else math.nan}
@@ -174,36 +176,37 @@ def height_parameters(z_ref: np.ndarray) -> dict:
 
 # --- hybrid parameters (§4.3) ----------------------------------------------------------------------
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, error_model="numpy")
 def _sdq(z, dx, dy):
+    # a difference is NaN when either end is missing (g == g is False), so no per-point branches:
+    # the inner loops vectorise
     h, w = z.shape
     sx = 0.0
-    nx = 0
+    nx = 0.0
     sy = 0.0
-    ny = 0
+    ny = 0.0
+    nv = 0.0
     for i in range(h):
+        for j in range(w - 1):
+            g = z[i, j + 1] - z[i, j]
+            ok = g == g
+            sx += g * g if ok else 0.0
+            nx += 1.0 if ok else 0.0
+        if i + 1 < h:
+            for j in range(w):
+                g = z[i + 1, j] - z[i, j]
+                ok = g == g
+                sy += g * g if ok else 0.0
+                ny += 1.0 if ok else 0.0
         for j in range(w):
             v = z[i, j]
-            if not np.isfinite(v):
-                continue
-            if j + 1 < w:
-                u = z[i, j + 1]
-                if np.isfinite(u):
-                    g = (u - v) / dx
-                    sx += g * g
-                    nx += 1
-            if i + 1 < h:
-                u = z[i + 1, j]
-                if np.isfinite(u):
-                    g = (u - v) / dy
-                    sy += g * g
-                    ny += 1
+            nv += 1.0 if v == v else 0.0
     if nx == 0 or ny == 0:
-        return np.nan
-    return math.sqrt(sx / nx + sy / ny)
+        return np.nan, nv
+    return math.sqrt(sx / nx / (dx * dx) + sy / ny / (dy * dy)), nv
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, error_model="numpy")
 def _sdr(z, dx, dy):
     h, w = z.shape
     cz = (dx * dy) ** 2
@@ -225,18 +228,25 @@ def _sdr(z, dx, dy):
                              + math.sqrt(xt + yr + cz) + math.sqrt(xt + yl + cz))
             cells += 1
     if cells == 0:
-        return np.nan
-    return (total / (cells * dx * dy) - 1.0) * 100.0
+        return np.nan, cells
+    return (total / (cells * dx * dy) - 1.0) * 100.0, cells
+
+
+def _no_valid():
+    raise InputError("height map", "has no valid point (all NaN or masked); nothing to evaluate")
 
 
 def sdq(z_ref, dx_um: float, dy_um: float) -> float:
     """Sdq (rad) of referred heights in µm on a grid spaced dx_um, dy_um (µm)."""
-    return float(_sdq(np.ascontiguousarray(z_ref), dx_um, dy_um))
+    v, nv = _sdq(np.ascontiguousarray(z_ref), dx_um, dy_um)
+    if nv == 0:
+        _no_valid()
+    return float(v)
 
 
 def sdr(z_ref, dx_um: float, dy_um: float) -> float:
-    """Sdr (%) per ISO 25178-2:2021 eq. D.15 over cells with four valid corners."""
-    return float(_sdr(np.ascontiguousarray(z_ref), dx_um, dy_um))
+    """Sdr (%) per ISO 25178-2:2021 eq. D.15 over cells with four valid corners (NaN if none)."""
+    return float(_sdr(np.ascontiguousarray(z_ref), dx_um, dy_um)[0])
 
 
 # --- spatial parameters (§4.2) ---------------------------------------------------------------------
@@ -452,11 +462,10 @@ def areal_parameters(hmap: HeightMap, names=None, level: str = "plane", mask=Non
         # shift-invariant, and ACF/Std/Smr(c) take the mean as an offset.
         z = _masked(hmap, mask)
         if not want_offset(want):
-            from strobostereo.texture.material import _minmax_count
-
-            if _minmax_count(z.ravel())[0] == 0:
-                raise InputError("height map", "has no valid point (all NaN or masked); nothing to evaluate")
-            off = 0.0  # not used by the parameters asked for
+            off = 0.0  # not used by the parameters asked for; each kernel counts valid points itself
+            if "Sdr" in want and not (set(want) & {*HEIGHT, "Sdq", "Sdc", "Sk", "Spk", "Svk", "Smr1", "Smr2"}):
+                if not np.isfinite(z).any():
+                    _no_valid()
         else:
             s_ = _plane_sums(z, False)
             if s_[0] == 0:

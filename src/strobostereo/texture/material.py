@@ -97,7 +97,8 @@ class MaterialCurve:
         z = np.asarray(heights_um, dtype=float).ravel()  # NaN = missing
         n, lo, hi = _minmax_count(z)
         if n < 2:
-            raise InputError("heights", "need at least 2 valid points for a material ratio curve")
+            raise InputError("height map" if z.size > n else "heights",
+                             f"has {n} valid point(s); the material ratio curve needs at least 2")
         self.n = n
         if n <= exact_limit:
             v = z[np.isfinite(z)] if n < z.size else z

@@ -149,3 +149,11 @@ def test_histogram_material_curve_matches_exact_sort():
     a, b = MaterialCurve(v), MaterialCurve(v, exact_limit=1000)
     assert b.ratio(0.3) == pytest.approx(a.ratio(0.3), abs=1e-12)
     assert b.section_height_difference(2.5, 50) == pytest.approx(a.section_height_difference(2.5, 50), rel=1e-5)
+
+
+@pytest.mark.parametrize("name", list(UNITS))
+def test_every_parameter_rejects_an_all_nan_map(name):
+    hm = HeightMap(np.full((16, 16), np.nan), 0.001, 0.001)
+    for level in ("mean", "plane"):
+        with pytest.raises(InputError, match="valid point"):
+            areal_parameter(hm, name, level=level)
