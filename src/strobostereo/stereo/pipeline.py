@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, field
 
 import cv2
+import numba as nb
 import numpy as np
 
 from strobostereo.calibration.rectify import Rectification, rectify_stereo
@@ -60,12 +61,25 @@ class MatchResult:
         return np.isfinite(self.disparity_px)
 
 
-def _low_conf_fraction(disp, conf, in_view) -> float:
-    n = int(np.count_nonzero(in_view))
-    if n == 0:
-        return 1.0
-    low = (~np.isfinite(disp) | (conf < LOW_CONFIDENCE)) & in_view
-    return float(np.count_nonzero(low)) / n
+@nb.njit(cache=True)
+def _finalize(disp, conf, in_view, low_conf):
+    """In place: NaN outside the view, confidence 0 where invalid; count low-confidence in-view pixels."""
+    h, w = disp.shape
+    n_low = 0
+    n_view = 0
+    for i in range(h):
+        for j in range(w):
+            if not in_view[i, j]:
+                disp[i, j] = np.nan
+                conf[i, j] = 0.0
+                continue
+            n_view += 1
+            if not np.isfinite(disp[i, j]):
+                conf[i, j] = 0.0
+                n_low += 1
+            elif conf[i, j] < low_conf:
+                n_low += 1
+    return n_low, n_view
 
 
 def match(left, right, min_disparity: float = 0.0, max_disparity: float = 64.0, mode: str = "fast",
@@ -124,19 +138,21 @@ def match(left, right, min_disparity: float = 0.0, max_disparity: float = 64.0, 
             from strobostereo.stereo.patchmatch import match_patchmatch
         except ImportError as e:
             raise InputError("mode", f"'quality' needs strobostereo.stereo.patchmatch, which is not available ({e})") from None
-        disp, conf = match_patchmatch(gl, gr, float(min_disparity), float(max_disparity), **kw)
+        # PatchMatch uses colour when given (Bleyer et al. 2011 weights): pass the validated inputs as is
+        pl = raw_l if raw_l.ndim == 3 else gl
+        pr = raw_r if raw_r.ndim == 3 else gr
+        disp, conf = match_patchmatch(pl, pr, float(min_disparity), float(max_disparity), **kw)
         disp = np.asarray(disp, np.float32)
         conf = np.asarray(conf, np.float32)
         sigma = np.full(disp.shape, np.nan, np.float32)
-    disp = np.asarray(disp, np.float32)
-    conf = np.asarray(conf, np.float32)
-    if not in_view.all():
-        disp = disp.copy() if not disp.flags.writeable else disp
-        disp[~in_view] = np.nan
-    conf = np.where(np.isfinite(disp), conf, np.float32(0.0))
+    disp = np.array(disp, np.float32, copy=not (isinstance(disp, np.ndarray) and disp.dtype == np.float32
+                                                 and disp.flags.writeable and disp.flags.c_contiguous))
+    conf = np.array(conf, np.float32, copy=not (isinstance(conf, np.ndarray) and conf.dtype == np.float32
+                                                 and conf.flags.writeable and conf.flags.c_contiguous))
+    n_low, n_view = _finalize(disp, conf, np.ascontiguousarray(in_view), np.float32(LOW_CONFIDENCE))
     return MatchResult(
         disparity_px=disp, confidence=conf, sigma_px=sigma.astype(np.float32, copy=False),
-        low_confidence_fraction=_low_conf_fraction(disp, conf, in_view), mode=mode,
+        low_confidence_fraction=float(n_low) / n_view if n_view else 1.0, mode=mode,
         min_disparity=float(min_disparity), max_disparity=float(max_disparity), **grid,
     )
 
@@ -184,6 +200,9 @@ class StereoReconstructor:
     max_row_offset_px : a dominant row offset (across the epipolar lines) of at least this much in
         the rectified pair means the calibration does not fit the images; it is reported in
         ``Reconstruction.meta`` (``row_offset_px``, ``calibration_fits_images``).
+    check_every : with a given disparity/depth range the row check runs on the first pair and then
+        on every ``check_every``-th pair (a rig does not lose its calibration between flashes; the
+        check costs a few ms); without a range it runs on every pair (it also centres the search).
     follow_row_offset : match along the offset rows anyway (for frame-to-frame noise floors with a
         doubtful calibration); the depth is then not metrologically valid.
     rectification : a precomputed rectification (else ``rectify_stereo(calib)``).
@@ -193,7 +212,8 @@ class StereoReconstructor:
     def __init__(self, calib: StereoCalibration, mode: str = "precise", *, min_disparity: float | None = None,
                  max_disparity: float | None = None, depth_range_mm: tuple[float, float] | None = None,
                  search_px: float = 64.0, rectification: Rectification | None = None,
-                 max_row_offset_px: float = 1.0, follow_row_offset: bool = False, **match_kw):
+                 max_row_offset_px: float = 1.0, follow_row_offset: bool = False, check_every: int = 16,
+                 **match_kw):
         if mode not in MODES:
             raise InputError("mode", f"unknown '{mode}' (use one of {', '.join(MODES)})")
         if not isinstance(calib, StereoCalibration):
@@ -204,6 +224,11 @@ class StereoReconstructor:
         self.search_px = float(search_px)
         self.max_row_offset_px = float(max_row_offset_px)
         self.follow_row_offset = bool(follow_row_offset)
+        if check_every < 1:
+            raise InputError("check_every", f"must be ≥ 1, got {check_every}")
+        self.check_every = int(check_every)
+        self._calls = 0
+        self._last_across = 0.0
         self.rect = rectification or rectify_stereo(calib)
         if tuple(self.rect.size) != tuple(calib.image_size):
             raise InputError("rectification", "new_size differs from the image size; not supported by reconstruct")
@@ -215,6 +240,11 @@ class StereoReconstructor:
         # left pixel → rectified left position; per-pixel ray numerators R1ᵀ·(a, b, c) of Q
         self.mx, self.my = left_pixels_in_rectified(calib, self.rect)
         self.tri = GridTriangulator(self.mx, self.my, self.rect)
+        # fixed-point maps for the fast path: cv2.remap is faster with them and float maps are
+        # quantised to 1/32 px anyway (INTER_TAB_SIZE), so the result is the same
+        self._fx_left = cv2.convertMaps(*self.rect.map_left, cv2.CV_16SC2)
+        self._fx_right = cv2.convertMaps(*self.rect.map_right, cv2.CV_16SC2)
+        self._fx_back = cv2.convertMaps(self.mx, self.my, cv2.CV_16SC2)
         w, h = calib.image_size
         self.in_view_left = self._in_view(self.rect.map_left, w, h)
         self.in_view_right = self._in_view(self.rect.map_right, w, h)
@@ -244,8 +274,8 @@ class StereoReconstructor:
         in_view = self.in_view
         if self.mode == "fast" and L.dtype == np.uint8 and R.dtype == np.uint8 and L.ndim == 2 and R.ndim == 2:
             # uint8 straight through cv2.remap, as a plain OpenCV script would do
-            rl = cv2.remap(L, *self.rect.map_left, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            rr = cv2.remap(R, *self.rect.map_right, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            rl = cv2.remap(L, *self._fx_left, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            rr = cv2.remap(R, *self._fx_right, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             return rl, rr, in_view.copy()
         gl = as_grey_float("left image", L)
         gr = as_grey_float("right image", R)
@@ -275,7 +305,12 @@ class StereoReconstructor:
     def __call__(self, pair: FramePair) -> Reconstruction:
         rl, rr, in_view = self.rectify(pair)
         d0, d1 = self.min_disparity, self.max_disparity
-        along, across = self.dominant_shift(rl, rr, in_view)
+        if d0 is None or self._calls % self.check_every == 0:
+            along, across = self.dominant_shift(rl, rr, in_view)
+            self._last_across = across
+        else:  # a fixed range: the row check runs on every check_every-th pair only
+            across = self._last_across
+        self._calls += 1
         if d0 is None:
             d0, d1 = along - self.search_px, along + self.search_px
         vertical = self.rect.vertical
@@ -302,10 +337,15 @@ class StereoReconstructor:
     def triangulate(self, res: MatchResult) -> Reconstruction:
         """Depth map on the unrectified left grid and point cloud (left camera frame) from ``res``."""
         exact = self.mode != "fast"
-        d_left = sample_rectified(res.disparity_px, self.mx, self.my, exact)
-        sig_d = sample_rectified(res.sigma_px, self.mx, self.my, exact) if exact else None
+        if exact:
+            d_left = sample_rectified(res.disparity_px, self.mx, self.my, True)
+            sig_d = sample_rectified(res.sigma_px, self.mx, self.my, True)
+            conf = sample_rectified(res.confidence, self.mx, self.my, True)
+        else:
+            d_left, conf = (cv2.remap(a, *self._fx_back, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                                      borderValue=float("nan")) for a in (res.disparity_px, res.confidence))
+            sig_d = None
         xyz, sigma_z = self.tri(d_left, sig_d)
-        conf = sample_rectified(res.confidence, self.mx, self.my, exact)
         bad = ~np.isfinite(d_left)
         depth_mm = xyz[..., 2]
         np.nan_to_num(conf, copy=False)

@@ -12,10 +12,11 @@ from __future__ import annotations
 import math
 
 import cv2
+import numba as nb
 import numpy as np
 
 from strobostereo.core.errors import InputError
-from strobostereo.stereo._validate import predicted_sigma_px, to_uint8_pair
+from strobostereo.stereo._validate import noise_sigma, to_uint8_pair
 
 
 def search_range(min_disparity: float, max_disparity: float) -> tuple[int, int]:
@@ -70,12 +71,29 @@ def match_sgbm(left: np.ndarray, right: np.ndarray, min_disparity: float, max_di
         matcher = sgbm_matcher(min_disparity, max_disparity, block_size, three_way=three_way)
     raw = matcher.compute(l8, r8)
     d0 = matcher.getMinDisparity()
-    disp = raw.astype(np.float32) * np.float32(1.0 / 16.0)
-    invalid = raw < d0 * 16  # SGBM writes (minDisparity − 1)·16 at rejected pixels
     win = texture_window or (2 * block_size + 1)
-    sig = predicted_sigma_px(l8, win)
-    conf = np.clip(1.0 - sig / np.float32(max_sigma_px), 0.0, 1.0).astype(np.float32)
-    invalid |= conf <= 0.0
-    disp[invalid] = np.nan
-    conf[invalid] = 0.0
+    # SSSIG of the window from central differences (as in predicted_sigma_px), fused below
+    gx = cv2.Sobel(l8, cv2.CV_32F, 1, 0, ksize=1, scale=0.5, borderType=cv2.BORDER_REFLECT)
+    sssig = cv2.boxFilter(cv2.multiply(gx, gx), cv2.CV_32F, (win, win), normalize=False,
+                          borderType=cv2.BORDER_REFLECT)
+    disp = np.empty(raw.shape, np.float32)
+    conf = np.empty(raw.shape, np.float32)
+    _finish(raw, d0 * 16, sssig, np.float32(np.sqrt(2.0) * noise_sigma(l8)), np.float32(max_sigma_px), disp, conf)
     return disp, conf
+
+
+@nb.njit(cache=True)
+def _finish(raw, invalid_below, sssig, k, max_sigma, disp, conf):
+    """One pass: d = raw/16, NaN where SGBM rejected (raw < minDisparity·16) or where the predicted
+    σ_d = √2·σ_n/√SSSIG ≥ max_sigma (textureless); confidence = 1 − σ_d/max_sigma."""
+    h, w = raw.shape
+    for i in range(h):
+        for j in range(w):
+            s = sssig[i, j]
+            c = 1.0 - (k / np.sqrt(s)) / max_sigma if s > 0 else 0.0
+            if raw[i, j] < invalid_below or c <= 0.0:
+                disp[i, j] = np.nan
+                conf[i, j] = 0.0
+            else:
+                disp[i, j] = raw[i, j] * np.float32(0.0625)
+                conf[i, j] = min(c, 1.0)
