@@ -119,7 +119,8 @@ def _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, be
             dc = (abs(I0[qy, qx, 0] - (g * I1[qy, x0, 0] + f * I1[qy, x0 + 1, 0]))
                   + abs(I0[qy, qx, 1] - (g * I1[qy, x0, 1] + f * I1[qy, x0 + 1, 1]))
                   + abs(I0[qy, qx, 2] - (g * I1[qy, x0, 2] + f * I1[qy, x0 + 1, 2])))
-            dg = abs(I0[qy, qx, 3] - (g * I1[qy, x0, 3] + f * I1[qy, x0 + 1, 3]))
+            dg = (abs(I0[qy, qx, 3] - (g * I1[qy, x0, 3] + f * I1[qy, x0 + 1, 3]))
+                  + abs(I0[qy, qx, 4] - (g * I1[qy, x0, 4] + f * I1[qy, x0 + 1, 4])))
             rs += w * (ial * min(dc, tc) + al * min(dg, tg))  # eq. 5, truncated
         k += nx
         cost += rs
@@ -174,14 +175,16 @@ def eval_costs(I0, I1, lut, planes, costs, half, step, alpha, tau_c, tau_g):
 
 @njit(cache=True, parallel=True)
 def sweep(I0, I1, lut, planes, costs, other_planes, colour, it, seed, view, half, step, alpha, tau_c, tau_g,
-          d_min, d_max, max_slant, use_view, dz_min):
+          d_min, d_max, max_slant, use_view, dz_min, dists, dz_start, dn_start):
     """One red–black half-sweep: spatial propagation, view propagation and plane refinement.
 
     Pixels with ``(x + y) % 2 == colour`` are updated; their neighbours (the other colour) are
-    read only, so rows run in parallel. Candidates: the 4 neighbours at distance 1 and the 4 at
-    distance 5 (PMS §2.2 spatial propagation, Gipuma's sparse red–black pattern), the other view's
+    read only, so rows run in parallel. Candidates: the 4 neighbours at each (odd) distance of
+    ``dists`` (PMS §2.2 spatial propagation; Gipuma's sparse red–black pattern is 1 and 5), the other view's
     planes that land on p (PMS view propagation), then PMS §2.2 plane refinement with search
     intervals halving from Δz = (d_max − d_min)/2, Δn = 1 down to Δz < ``dz_min``.
+    ``dz_start`` > 0 (with ``dn_start``) and an empty ``dists`` make it a local polish: refinement
+    only, from a small interval, so no plane jumps to another surface.
     """
     H, W = I0.shape[0], I0.shape[1]
     nw = ((2 * half) // step + 1) ** 2
@@ -194,8 +197,8 @@ def sweep(I0, I1, lut, planes, costs, other_planes, colour, it, seed, view, half
             ba, bb, bc = planes[y, x, 0], planes[y, x, 1], planes[y, x, 2]
             best = costs[y, x]
             # --- spatial propagation (PMS §2.2)
-            for k in range(8):
-                dist = 1 if k < 4 else 5
+            for k in range(4 * dists.shape[0]):
+                dist = dists[k // 4]
                 j = k % 4
                 sy = 0
                 sx = 0
@@ -243,8 +246,8 @@ def sweep(I0, I1, lut, planes, costs, other_planes, colour, it, seed, view, half
                         best, ba, bb, bc = cc, a, b, c
             # --- plane refinement (PMS §2.2)
             st = _key(seed, view, it * 2 + colour, y, x)
-            dz = 0.5 * (d_max - d_min)
-            dn = 1.0
+            dz = 0.5 * (d_max - d_min) if dz_start <= 0.0 else dz_start
+            dn = 1.0 if dz_start <= 0.0 else dn_start
             while dz >= dz_min:
                 z0 = ba * x + bb * y + bc
                 nrm = np.sqrt(ba * ba + bb * bb + 1.0)

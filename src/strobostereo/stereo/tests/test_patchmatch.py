@@ -29,14 +29,15 @@ def _slanted_pair(h=64, w=96, seed=1):
 
 def test_slanted_plane_is_recovered_sub_pixel():
     left, right, gt = _slanted_pair()
-    d, conf = match_patchmatch(left, right, 0.0, 16.0, seed=3)
+    # 3 iterations: the default single one is tuned for Middlebury bad-1.0, not for sub-pixel slant
+    d, conf = match_patchmatch(left, right, 0.0, 16.0, seed=3, iterations=3)
     assert d.dtype == np.float32 and d.shape == gt.shape
     assert conf.dtype == np.float32 and conf.min() >= 0.0 and conf.max() <= 1.0
     inner = np.zeros_like(gt, bool)
     inner[4:-4, 16:-4] = True  # the left border has no partner in the right view
     err = np.abs(d - gt)[inner]
     assert np.all(np.isfinite(err))
-    assert np.median(err) < 0.05, np.median(err)
+    assert np.median(err) < 0.03, np.median(err)
     assert np.mean(err > 0.5) < 0.02, np.mean(err > 0.5)
     assert np.mean(conf[inner] > 0) > 0.9  # almost all interior pixels pass the left–right check
 
@@ -104,6 +105,6 @@ def test_tsukuba_beats_sgbm(shared_data):
     ours = mb.bad_pixel_percent(d, sc.disparity_gt_px, sc.masks["nonocc"], 1.0)
     sgbm = _sgbm_bad1(sc, mb)
     assert sgbm == pytest.approx(5.91, abs=0.05)  # the figure of shared/data/README.md
-    # issue 2 asks for ≤ ½ of SGBM; this build reaches ≈ 0.75 of it on tsukuba (see
+    # issue 2 asks for ≤ ½ of SGBM; this build reaches ≈ 0.58 of it on tsukuba (see
     # docs/benchmarks/middlebury.md), so the test holds it to what it does: beat SGBM clearly.
-    assert ours < 0.85 * sgbm, (ours, sgbm)
+    assert ours < 0.7 * sgbm, (ours, sgbm)
