@@ -352,8 +352,10 @@ def calibrate(detections: Sequence[ViewDetection], image_size: tuple[int, int], 
                     f"{len(detections)} pairs (left {found_l}, right {found_r}); need at least {MIN_VIEWS}. "
                     "Check --board/--cols/--rows: they count inner corners")
     dropped: list[ViewData] = []
-    for _ in range(max_rounds):
+    for rnd in range(max_rounds + 1):
         calib, cam_rms = solve_stereo(views, image_size, model, fix)
+        if rnd == max_rounds:
+            break  # the solve after the last drop
         rms = np.array([view_rms(v) for v in views])
         med = float(np.median(rms))
         bad = [i for i, r in enumerate(rms) if r > outlier_k * med]
