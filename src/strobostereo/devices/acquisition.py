@@ -150,14 +150,13 @@ def acquire(writer: RunWriter, controller: StrobeController, cameras: Mapping[st
 
 
 def _one_pass(writer, controller, cameras, names, plan, remaining: Sequence[PlannedFlash], tol_s, settle_s,
-              watchdog_s, on_frame, extra, by_index) -> list[dict]:
+              watchdog_s, on_frame, extra, by_index, hint_window_s=5e-3) -> list[dict]:
     rev0 = remaining[0].revolution
     table = [FlashCommand(f.revolution - rev0, f.encoder_count, f.plan_index, f.lead_counts) for f in remaining]
     base = writer.next_trigger_index()
     watchdog_s = watchdog_s + 2.0 * plan.max_gap_s()  # a slow spindle is not a dead controller
     session = writer.begin_session(base, len(table), first_revolution=rev0,
                                    plan_indices=[f.plan_index for f in remaining])
-    pairer = TriggerPairer(names, base_trigger=base, tol_s=tol_s)
     t_wall0 = time.time()
     written: list[dict] = []
 
@@ -201,6 +200,11 @@ def _one_pass(writer, controller, cameras, names, plan, remaining: Sequence[Plan
     for n in names:
         cameras[n].configure(exposure_us=plan.exposure_us, hardware_trigger=True)
         cameras[n].start()
+    # Zero the camera clocks just before ARM (the controller's clock starts at ARM): the offset is
+    # then known to within the command latency, which pins the pairing even for evenly spaced flashes.
+    hints = {n: (0.0, hint_window_s) for n in names
+             if callable(getattr(cameras[n], "reset_timestamp", None)) and cameras[n].reset_timestamp()}
+    pairer = TriggerPairer(names, base_trigger=base, tol_s=tol_s, offset_hint=hints)
     try:
         controller.arm(table, pulse_width_us=plan.pulse_width_us, base_trigger=base)
         last_activity = time.monotonic()

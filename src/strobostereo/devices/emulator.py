@@ -53,6 +53,7 @@ class FirmwareEmulator:
         self.trigger_counter = 0
         self.errors: list[str] = []
         self._vt = 0.0  # virtual time, s
+        self._t_arm = 0.0
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._disarm = threading.Event()
@@ -168,6 +169,7 @@ class FirmwareEmulator:
             raise ValueError("flash table is empty")
         self.trigger_counter = int(base)
         self.fired = 0
+        self._t_arm = self._vt  # EVT FIRE times are µs since ARM, as on the board
         self.state = "ARMED"
         self._disarm.clear()
         self._fire_thread = threading.Thread(target=self._fire_loop, name="fw-fire", daemon=True)
@@ -225,7 +227,7 @@ class FirmwareEmulator:
             self._edge(t_cam + FIRE_LATENCY_S, flash_s=t_edge)
             self.trigger_counter += 1
             self.fired += 1
-            self._send(f"EVT FIRE {idx} {k} {r_l - r0} {c_l} {round(t_edge * 1e6)}")
+            self._send(f"EVT FIRE {idx} {k} {r_l - r0} {c_l} {round((t_edge - self._t_arm) * 1e6)}")
             if idx in self.glitch_after:
                 pending_glitches.append((t_edge + self.glitch_after[idx], idx))
         for tg, _ in pending_glitches:

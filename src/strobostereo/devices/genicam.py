@@ -174,6 +174,18 @@ class HarvestersCamera(CameraBase):
         self.features = configure_sfnc_trigger(self.ia.remote_device.node_map, exposure_us=exposure_us,
                                                hardware_trigger=hardware_trigger, source=self.trigger_source)
 
+    def reset_timestamp(self) -> bool:
+        """Zero the camera's timestamp counter (SFNC ``TimestampReset``; GigE ``GevTimestampControlReset``)."""
+        nm = self.ia.remote_device.node_map
+        for feat in ("TimestampReset", "GevTimestampControlReset"):
+            if _has(nm, feat):
+                try:
+                    getattr(nm, feat).execute()
+                    return True
+                except Exception:
+                    return False
+        return False
+
     def _do_enable(self) -> None:
         self._first_id = None
         try:

@@ -11,6 +11,11 @@ only changes when the camera's own exposure timestamp proves the count wrong:
 * a FIRE with no frame from a camera is a **dropped trigger** of that camera.
 
 Cameras without timestamps are paired by count alone (reported as ``timestamp_check: false``).
+
+The clock offset is found from the first frames (:meth:`TriggerPairer._initial_offset`). With
+evenly spaced flashes, relative timestamps alone cannot tell "missed the first trigger, then a
+spurious edge" from "all counts one later"; an ``offset_hint`` (cameras' timestamps reset at ARM)
+narrower than half the flash spacing removes that ambiguity.
 """
 
 from __future__ import annotations
@@ -18,12 +23,17 @@ from __future__ import annotations
 import statistics
 from collections import deque
 
+import numpy as np
+
 from strobostereo.devices.protocols import CameraFrame, FireEvent
 
 
 class TriggerPairer:
-    def __init__(self, cameras=("left", "right"), base_trigger: int = 0, tol_s: float = 2e-4):
+    def __init__(self, cameras=("left", "right"), base_trigger: int = 0, tol_s: float = 2e-4,
+                 offset_hint: dict[str, tuple[float, float]] | None = None):
         self.cameras = tuple(cameras)
+        # camera → (expected camera−controller clock offset, ± window), e.g. after TimestampReset at ARM
+        self.offset_hint = dict(offset_hint or {})
         self.base = int(base_trigger)
         self.tol_s = float(tol_s)
         self.fires: dict[int, FireEvent] = {}
@@ -71,16 +81,15 @@ class TriggerPairer:
                     continue
                 return
             dts = self._dts[cam]
-            if not dts:  # first frame: its count is trusted to set the clock offset
-                if idx not in self.fires:
+            if not dts:  # no clock offset yet: align the first frames with the fires
+                o = self._initial_offset(cam)
+                if o is None:
                     if self.done:
                         q.popleft()
-                        self._reject(cam, f, idx, "no controller trigger with this index")
+                        self._reject(cam, f, idx, "no controller trigger matches its timestamp")
                         continue
                     return
-                q.popleft()
-                self._accept(cam, idx, f, f.timestamp_s - self.fires[idx].time_s)
-                continue
+                dts.append(o)
             offset = statistics.median(dts)
             t_ctrl = f.timestamp_s - offset
             fire = self.fires.get(idx)
@@ -104,6 +113,48 @@ class TriggerPairer:
                 # An edge the controller never sent: a duplicated / spurious trigger.
                 self._slip[cam] -= 1
                 self._reject(cam, f, idx, "timestamp matches no controller trigger (spurious edge)")
+
+    def _initial_offset(self, cam: str, k: int = 5) -> float | None:
+        """Camera-minus-controller clock offset from the first ``k`` pending frames.
+
+        Candidates pair one of those frames with a fire near its count; the winner aligns the most
+        frames with some fire within ``tol_s``, then has the fewest frames whose count would run
+        behind its fire (an edge counter cannot: a missed trigger is still counted), then needs the
+        smallest total count correction (counts run ahead by one per spurious edge). So a spurious
+        first frame cannot set the offset, as trusting the first frame would let it.
+        """
+        q = list(self._pending[cam])[:k]
+        if not self.fires:
+            return None
+        last = max(self.fires)
+        need = self.base + q[-1].trigger_counter + self._slip[cam] + 1 if q else 0
+        if not self.done and (len(q) < k or last < need):
+            return None  # wait for more frames and their fires
+        fires = sorted(self.fires.values(), key=lambda e: e.time_s)
+        times = np.array([e.time_s for e in fires])
+        best = None
+        for f in q:
+            i0 = self.base + f.trigger_counter + self._slip[cam]
+            for e in fires:
+                if not i0 - 3 <= e.trigger_index <= i0 + 1:
+                    continue
+                o = f.timestamp_s - e.time_s
+                hint = self.offset_hint.get(cam)
+                if hint is not None and abs(o - hint[0]) > hint[1]:
+                    continue
+                matched, lag, corr = 0, 0, 0
+                for g in q:
+                    t = g.timestamp_s - o
+                    j = int(np.argmin(np.abs(times - t)))
+                    if abs(times[j] - t) <= self.tol_s:
+                        matched += 1
+                        d = self.base + g.trigger_counter + self._slip[cam] - fires[j].trigger_index
+                        lag += d < 0  # an edge counter never runs behind (a missed trigger is counted)
+                        corr += abs(d)
+                key = (matched, -lag, -corr, -abs(o - hint[0]) if hint is not None else 0.0)
+                if best is None or key > best[0]:
+                    best = (key, o)
+        return None if best is None or best[0][0] == 0 else best[1]
 
     def _accept(self, cam, idx, f, dt) -> None:
         if idx in self._seen[cam]:

@@ -214,7 +214,7 @@ def open_rig(cfg: RigConfig, *, seed: int = 0, sim_faults: dict | None = None) -
                 raise InputError("cameras.renderer", f"'twin' needs strobostereo.twin ({e})") from None
         else:
             renderer = SpeckleRenderer(c.width_px, c.height_px, seed=0)  # the part's texture: same every session
-        cams = {n: SimCamera(n, renderer, seed=seed, **faults.get(n, {})) for n in ("left", "right")}
+        cams = {n: SimCamera(n, renderer, seed=seed, clock=emu.now, **faults.get(n, {})) for n in ("left", "right")}
         for cam in cams.values():
             emu.connect(cam.trigger_input)
         try:

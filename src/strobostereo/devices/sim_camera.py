@@ -114,12 +114,15 @@ class SimCamera(CameraBase):
         Trigger counters that are missed, deterministically.
     disconnect_after : int or None
         Raise :class:`DeviceDisconnected` once this many frames were delivered.
+    clock : callable or None
+        The controller's clock; with it :meth:`reset_timestamp` zeroes the camera clock.
     """
 
     def __init__(self, name: str, renderer: Renderer, *, clock_offset_s: float = 12.5,
                  timestamp_jitter_s: float = 1e-6, miss_prob: float = 0.0, miss: set[int] | None = None,
-                 disconnect_after: int | None = None, seed: int = 0):
+                 disconnect_after: int | None = None, seed: int = 0, clock: Callable[[], float] | None = None):
         super().__init__(name)
+        self.clock = clock  # the controller's clock, for reset_timestamp (a shared timebase)
         self.renderer = renderer
         self.clock_offset_s = clock_offset_s
         self.timestamp_jitter_s = timestamp_jitter_s
@@ -150,6 +153,13 @@ class SimCamera(CameraBase):
         self._edges = 0
         self._q = queue.Queue()
         self.arms += 1
+
+    def reset_timestamp(self) -> bool:
+        """Zero the camera clock now (SFNC ``TimestampReset``); False if it cannot."""
+        if self.clock is None:
+            return False
+        self.clock_offset_s = -self.clock()
+        return True
 
     def trigger_input(self, t_s: float, angle_deg: float, pulse_us: float) -> None:
         """One edge on the trigger line (called by the controller's output)."""

@@ -101,14 +101,78 @@ def test_cameras_without_timestamps_pair_by_count():
 
 
 def test_frame_waits_for_its_fire_event():
+    evs = fires(7)
+    p = TriggerPairer()
+    for e in evs[:6]:
+        p.add_fire(e)
+    for k in range(7):
+        for c in ("left", "right"):
+            p.add_frame(c, frame(c, k, evs[k].time_s))
+    assert [f.trigger_index for f, _ in p.pop_pairs()] == [0, 1, 2, 3, 4, 5]
+    assert not p.settled()  # frame 6 waits: its FIRE has not arrived yet
+    p.add_fire(evs[6])
+    assert [f.trigger_index for f, _ in p.pop_pairs()] == [6] and p.events == []
+
+
+def test_clock_offset_waits_for_enough_frames_until_done():
     evs = fires(2)
     p = TriggerPairer()
-    p.add_fire(evs[0])
-    p.add_frame("left", frame("left", 0, evs[0].time_s))
-    p.add_frame("right", frame("right", 0, evs[0].time_s))
-    p.add_frame("left", frame("left", 1, evs[1].time_s))  # its FIRE has not arrived yet
-    p.add_frame("right", frame("right", 1, evs[1].time_s))
-    assert [f.trigger_index for f, _ in p.pop_pairs()] == [0]
-    assert not p.settled()
-    p.add_fire(evs[1])
-    assert [f.trigger_index for f, _ in p.pop_pairs()] == [1] and p.events == []
+    for e in evs:
+        p.add_fire(e)
+    for k in range(2):
+        for c in ("left", "right"):
+            p.add_frame(c, frame(c, k, evs[k].time_s))
+    assert p.pop_pairs() == []  # two frames cannot yet prove the clock offset
+    p.mark_done()
+    assert [f.trigger_index for f, _ in p.pop_pairs()] == [0, 1]
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@st.composite
+def _scenario(draw):
+    n = draw(st.integers(3, 40))
+    even = draw(st.booleans())
+    if even:  # evenly spaced flashes (phase-shifting), the hardest case for timestamps
+        gaps = [draw(st.floats(0.02, 0.2))] * n
+    else:  # uneven: ≥ 20 ms apart and no two gaps alike (here no hint is given)
+        gaps = [g + 1.3e-3 * i for i, g in enumerate(draw(st.lists(st.floats(0.02, 0.2), min_size=n, max_size=n)))]
+    times = list(np.cumsum(gaps))
+    cams = {}
+    for cam in ("left", "right"):
+        drops = draw(st.sets(st.integers(0, n - 1), max_size=max(1, n // 5)))
+        glitches = draw(st.sets(st.integers(0, n - 1), max_size=2 if even else 1))
+        cams[cam] = (drops, {g: draw(st.floats(1e-3, 8e-3)) for g in glitches})
+    # even spacing needs the clock-offset hint (timestamps reset at ARM, here off by up to 0.5 ms)
+    hint = {c: (OFF[c] + draw(st.floats(-5e-4, 5e-4)), 5e-3) for c in cams} if even else None
+    return times, cams, hint
+
+
+@settings(max_examples=150, deadline=None)
+@given(_scenario(), st.integers(0, 1000))
+def test_no_mispairing_under_random_drops_and_spurious_edges(scn, base):
+    """Any mix of missed triggers and spurious edges: no pair is of two flashes, every miss is reported."""
+    times, cams, hint = scn
+    evs = [FireEvent(base + k, k, 0, k, t) for k, t in enumerate(times)]
+    frames = []
+    for cam, (drops, glitches) in cams.items():
+        edges = []  # (time, is_real_flash_k or None)
+        for k, t in enumerate(times):
+            edges.append((t, k))
+            if k in glitches:
+                edges.append((t + glitches[k], None))
+        edges.sort()
+        for counter, (t, k) in enumerate(edges):
+            if k is not None and k in drops:
+                continue  # counted by the camera, no frame
+            frames.append((cam, frame(cam, counter, t)))
+    p = TriggerPairer(base_trigger=base, offset_hint=hint)
+    pairs = run(p, evs, sorted(frames, key=lambda cf: cf[1].timestamp_s - OFF[cf[0]]))
+    for fire, fr in pairs:
+        for cam in ("left", "right"):
+            assert abs(fr[cam].timestamp_s - OFF[cam] - fire.time_s) < 1e-9, "mispaired"
+    expect_missing = {base + k for cam, (drops, _) in cams.items() for k in drops}
+    reported = {e["trigger_index"] for e in p.events if e["kind"] == "dropped_trigger"}
+    assert reported == expect_missing
+    assert {f.trigger_index for f, _ in pairs} == {e.trigger_index for e in evs} - expect_missing
