@@ -228,3 +228,13 @@ def test_standard_errors_with_tied_focal_lengths():
     se = c.std_errors
     assert c.right.fx == pytest.approx(c.left.fx) and se["right"]["fx"] == pytest.approx(se["left"]["fx"])
     assert se["left"]["fy"] == pytest.approx(se["left"]["fx"] * c.left.fy / c.left.fx)
+
+
+def test_threaded_detection_matches_serial(vendored_data):
+    pairs = pair_images(vendored_data / "opencv_stereo_calib")[:3]
+    a, sa = detect_pairs(pairs, OPENCV_BOARD, jobs=1)
+    b, sb = detect_pairs(pairs, OPENCV_BOARD, jobs=2)
+    assert sa == sb == (640, 480)
+    for x, y in zip(a, b):
+        assert x.name == y.name and np.array_equal(x.left.corners_px, y.left.corners_px)
+        assert np.array_equal(x.right.corners_px, y.right.corners_px)
