@@ -84,7 +84,9 @@ def test_fewer_than_three_views_raises(opencv_dets):
 def test_dice_simulated_set_agrees_with_reference(shared_data):
     folder = shared_data("dice_sim_checkerboard")
     gold = read_dice_camera_system(folder / "sim_checkerboard_cal_gold.xml")["cameras"]
-    res = calibrate_folder(folder, Board("chessboard", 12, 8, 5.0))
+    board = Board("chessboard", 12, 8, 5.0)
+    dets, size = detect_pairs(pair_images(folder), board)
+    res = calibrate(dets, size, board)
     c = res.calibration
     assert len(c.views_used) == 21 and c.rms_px <= 0.03
     for cam, g in ((c.left, gold[0]), (c.right, gold[1])):
@@ -99,6 +101,12 @@ def test_dice_simulated_set_agrees_with_reference(shared_data):
     dR = np.degrees(np.linalg.norm(cv2.Rodrigues(dice_rotation(gold[1]).T @ c.R)[0]))
     assert dR < 0.05
     assert abs(np.degrees(cv2.Rodrigues(c.R)[0].ravel())[1] - gold[1]["beta"]) < 0.05
+    # The gold model has no tangential terms: fixing p1 = p2 = 0 brings the principal points
+    # within 0.25 px of it (with them free, cx0 trades against p1: σ_cx ≈ 0.7 px).
+    t = calibrate(dets, size, board, fix=["tangential"]).calibration
+    for cam, g in ((t.left, gold[0]), (t.right, gold[1])):
+        assert abs(cam.cx - g["cx"]) < 0.25 and abs(cam.cy - g["cy"]) < 0.25
+    assert np.abs(t.T - T_gold).max() < 0.03 and t.rms_px <= 0.03
 
 
 def test_standard_errors_match_monte_carlo_spread():
