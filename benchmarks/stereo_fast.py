@@ -13,8 +13,8 @@ settings (3-way, block 5, P1 = 8·b², P2 = 32·b², uniqueness 10, disp12MaxDif
   the *unrectified* left grid (through the calibrated model) and the point cloud.
 
 Set-up that depends only on the calibration (maps, matcher) is done once, outside the timing, for
-both. The runs are interleaved; the best of ``--repeats`` is reported, and the accuracy of both
-against the true depth is printed too.
+both. The two are interleaved pair by pair; the best total of ``--repeats`` and the median per-repeat
+ratio are reported, and the accuracy of both against the true depth is printed too.
 """
 
 from __future__ import annotations
@@ -59,28 +59,29 @@ def main(argv=None):
     sg = sgbm_matcher(d0, d1, 5)
     (ml1, ml2), (mr1, mr2) = rect.map_left, rect.map_right
 
-    def plain():
-        out = []
-        for p in pairs:
-            rl = cv2.remap(p.left, ml1, ml2, cv2.INTER_LINEAR)
-            rr = cv2.remap(p.right, mr1, mr2, cv2.INTER_LINEAR)
-            disp = sg.compute(rl, rr).astype(np.float32) / 16.0
-            out.append(cv2.reprojectImageTo3D(disp, rect.Q))
-        return out
+    def plain_one(p):
+        rl = cv2.remap(p.left, ml1, ml2, cv2.INTER_LINEAR)
+        rr = cv2.remap(p.right, mr1, mr2, cv2.INTER_LINEAR)
+        disp = sg.compute(rl, rr).astype(np.float32) / 16.0
+        return cv2.reprojectImageTo3D(disp, rect.Q)
 
-    def ours():
-        return [rc(p) for p in pairs]
-
-    ours()
-    plain()  # warm-up (numba, OpenCV allocations)
+    for p in pairs[:3]:  # warm-up (numba, OpenCV allocations)
+        rc(p)
+        plain_one(p)
+    # interleaved pair by pair, so that the load of the shared machine hits both alike
     t_ours, t_plain = [], []
     for _ in range(a.repeats):
-        t = time.perf_counter()
-        recs = ours()
-        t_ours.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        pts = plain()
-        t_plain.append(time.perf_counter() - t)
+        so = sp = 0.0
+        recs, pts = [], []
+        for p in pairs:
+            t = time.perf_counter()
+            recs.append(rc(p))
+            so += time.perf_counter() - t
+            t = time.perf_counter()
+            pts.append(plain_one(p))
+            sp += time.perf_counter() - t
+        t_ours.append(so)
+        t_plain.append(sp)
     # accuracy (median |ΔZ| on each side's own valid pixels)
     e_ours = np.concatenate([(r.depth.depth_mm - Z)[np.isfinite(r.depth.depth_mm)] for r, Z in zip(recs, truths)])
     valid_ours = np.mean([np.isfinite(r.depth.depth_mm).mean() for r in recs])
@@ -104,7 +105,9 @@ def main(argv=None):
     print(f"{'method':68s} {'total s':>8s} {'valid':>6s} {'med |dZ| mm':>12s}")
     for name, t, v, e in rows:
         print(f"{name:68s} {t:8.3f} {v:6.2f} {e:12.4f}")
-    print(f"ratio ours / plain = {bo / bp:.3f}  (target ≤ 1.1; absolute target ≤ 0.3 s total)")
+    ratios = sorted(o / p for o, p in zip(t_ours, t_plain))
+    print(f"ratio ours / plain: best totals {bo / bp:.3f}, per-repeat median {ratios[len(ratios) // 2]:.3f} "
+          f"(range {ratios[0]:.3f}–{ratios[-1]:.3f}); target ≤ 1.1; absolute target ≤ 0.3 s total")
     print(f"all runs (s): ours {['%.3f' % x for x in t_ours]}, plain {['%.3f' % x for x in t_plain]}")
 
 

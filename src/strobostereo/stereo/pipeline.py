@@ -25,7 +25,7 @@ from strobostereo.core.errors import InputError
 from strobostereo.core.frames import FramePair
 from strobostereo.core.maps import DepthMap, PointCloud
 from strobostereo.stereo._validate import as_grey_float, check_pair
-from strobostereo.stereo.triangulate import GridTriangulator, left_pixels_in_rectified, reproject, sample_rectified
+from strobostereo.stereo.triangulate import GridTriangulator, left_pixels_in_rectified, reproject
 
 MODES = ("fast", "precise", "quality")
 LOW_CONFIDENCE = 0.5  # a pixel below this confidence counts as low-confidence
@@ -244,7 +244,6 @@ class StereoReconstructor:
         # quantised to 1/32 px anyway (INTER_TAB_SIZE), so the result is the same
         self._fx_left = cv2.convertMaps(*self.rect.map_left, cv2.CV_16SC2)
         self._fx_right = cv2.convertMaps(*self.rect.map_right, cv2.CV_16SC2)
-        self._fx_back = cv2.convertMaps(self.mx, self.my, cv2.CV_16SC2)
         w, h = calib.image_size
         self.in_view_left = self._in_view(self.rect.map_left, w, h)
         self.in_view_right = self._in_view(self.rect.map_right, w, h)
@@ -276,7 +275,7 @@ class StereoReconstructor:
             # uint8 straight through cv2.remap, as a plain OpenCV script would do
             rl = cv2.remap(L, *self._fx_left, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             rr = cv2.remap(R, *self._fx_right, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            return rl, rr, in_view.copy()
+            return rl, rr, in_view  # read-only use downstream (copied if transposed)
         gl = as_grey_float("left image", L)
         gr = as_grey_float("right image", R)
         method = "linear" if self.mode == "fast" else "spline"
@@ -336,20 +335,11 @@ class StereoReconstructor:
 
     def triangulate(self, res: MatchResult) -> Reconstruction:
         """Depth map on the unrectified left grid and point cloud (left camera frame) from ``res``."""
-        exact = self.mode != "fast"
-        if exact:
-            d_left = sample_rectified(res.disparity_px, self.mx, self.my, True)
-            sig_d = sample_rectified(res.sigma_px, self.mx, self.my, True)
-            conf = sample_rectified(res.confidence, self.mx, self.my, True)
-        else:
-            d_left, conf = (cv2.remap(a, *self._fx_back, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                                      borderValue=float("nan")) for a in (res.disparity_px, res.confidence))
-            sig_d = None
-        xyz, sigma_z = self.tri(d_left, sig_d)
-        bad = ~np.isfinite(d_left)
+        sig = None if res.mode != "precise" else res.sigma_px  # only precise mode has σ
+        xyz, sigma_z, conf = self.tri.sample_and_triangulate(
+            self.mx, self.my, np.ascontiguousarray(res.disparity_px), np.ascontiguousarray(res.confidence),
+            None if sig is None else np.ascontiguousarray(sig))
         depth_mm = xyz[..., 2]
-        np.nan_to_num(conf, copy=False)
-        conf[bad] = 0.0
         depth = DepthMap(depth_mm=depth_mm, xyz_mm=xyz, sigma_mm=sigma_z, confidence=conf,
                          meta={"mode": self.mode, "frame": "left camera (unrectified grid)"})
         mode, rect = self.mode, self.rect
@@ -363,7 +353,7 @@ class StereoReconstructor:
                 sig = np.linalg.norm(dP, axis=-1) * res.grid_sigma_px[ok]
                 return PointCloud(P, confidence=res.grid_confidence[ok].astype(np.float64), sigma_mm=sig,
                                   meta={"mode": mode, "grid_step_px": float(res.meta.get("step", 0) or 0)})
-            ok = ~bad
+            ok = np.isfinite(depth_mm)
             P = xyz[ok]
             return PointCloud(P, confidence=conf[ok].astype(np.float64), sigma_mm=np.full(P.shape[0], np.nan),
                               meta={"mode": mode})

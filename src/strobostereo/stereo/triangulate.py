@@ -62,6 +62,44 @@ def _triangulate_grid(d, rb, rd, w0, wd, sig_d, xyz, sig_z):
             sig_z[i, j] = abs((rd[2] - z * wd) / ww) * sig_d[i, j]
 
 
+@nb.njit(cache=True, inline="always", fastmath={"contract", "arcp", "reassoc"})
+def _bil(g, x, y):
+    ny, nx = g.shape
+    if not (x >= 0.0 and y >= 0.0 and x <= nx - 1 and y <= ny - 1):
+        return np.nan
+    ix = min(int(x), nx - 2)
+    iy = min(int(y), ny - 2)
+    tx = x - ix
+    ty = y - iy
+    return ((1 - ty) * ((1 - tx) * g[iy, ix] + tx * g[iy, ix + 1])
+            + ty * ((1 - tx) * g[iy + 1, ix] + tx * g[iy + 1, ix + 1]))
+
+
+@nb.njit(cache=True, fastmath={"contract", "arcp", "reassoc"})  # no "nnan": NaN tests must stay
+def _sample_triangulate(disp, conf, sig, has_sig, mx, my, rb, rd, w0, wd, xyz, sig_z, conf_out):
+    h, w = mx.shape
+    for i in range(h):
+        for j in range(w):
+            x = mx[i, j]
+            y = my[i, j]
+            dv = _bil(disp, x, y)
+            ww = w0[i, j] + dv * wd
+            if not np.isfinite(dv) or ww == 0.0:
+                xyz[i, j, 0] = np.nan
+                xyz[i, j, 1] = np.nan
+                xyz[i, j, 2] = np.nan
+                sig_z[i, j] = np.nan
+                conf_out[i, j] = 0.0
+                continue
+            z = (rb[i, j, 2] + dv * rd[2]) / ww
+            xyz[i, j, 0] = (rb[i, j, 0] + dv * rd[0]) / ww
+            xyz[i, j, 1] = (rb[i, j, 1] + dv * rd[1]) / ww
+            xyz[i, j, 2] = z
+            c = _bil(conf, x, y)
+            conf_out[i, j] = c if np.isfinite(c) else 0.0
+            sig_z[i, j] = abs((rd[2] - z * wd) / ww) * _bil(sig, x, y) if has_sig else np.nan
+
+
 class GridTriangulator:
     """Triangulation of disparities sampled at fixed rectified positions (mx, my), per pixel.
 
@@ -75,10 +113,24 @@ class GridTriangulator:
         y = my.astype(np.float64)
         base = np.stack([Q[k, 0] * x + Q[k, 1] * y + Q[k, 3] for k in range(4)], axis=-1)
         R1t = rect.R1.T
-        self.rb = np.ascontiguousarray(base[..., :3] @ R1t.T)
+        # float32 halves the memory traffic; relative rounding 6e-8 (≈ 0.02 µm at 300 mm)
+        self.rb = np.ascontiguousarray(base[..., :3] @ R1t.T, dtype=np.float32)
         self.rd = R1t @ Q[:3, 2]
-        self.w0 = np.ascontiguousarray(base[..., 3])
+        self.w0 = np.ascontiguousarray(base[..., 3], dtype=np.float32)
         self.wd = float(Q[3, 2])
+
+    def sample_and_triangulate(self, mx, my, disp, conf, sigma_d=None):
+        """One pass per left pixel: exact-bilinear sample of the rectified disparity, confidence and
+        σ_d at (mx, my) (NaN if a neighbour is NaN), then triangulate. Returns xyz (H, W, 3),
+        σ_Z, confidence (0 where invalid), all float32."""
+        h, w = mx.shape
+        xyz = np.empty((h, w, 3), np.float32)
+        sz = np.empty((h, w), np.float32)
+        cf = np.empty((h, w), np.float32)
+        has_sig = sigma_d is not None
+        sd = sigma_d if has_sig else disp
+        _sample_triangulate(disp, conf, sd, has_sig, mx, my, self.rb, self.rd, self.w0, self.wd, xyz, sz, cf)
+        return xyz, sz, cf
 
     def __call__(self, d: np.ndarray, sigma_d: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(H, W, 3) float32 points in the left frame (NaN where d is NaN) and σ_Z (mm)."""
