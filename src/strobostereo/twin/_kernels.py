@@ -120,7 +120,10 @@ def tex_spline(coef, a, b, a0, b0, da, db, wrap_a):
             wa = wa0 if ja == 0 else (wa1 if ja == 1 else (wa2 if ja == 2 else wa3))
             ra = ia - 1 + ja
             if wrap_a:
-                ra = ra % na
+                if ra < 0:
+                    ra += na
+                elif ra >= na:
+                    ra -= na
             elif ra < 0:
                 ra = 0
             elif ra >= na:
@@ -203,10 +206,17 @@ def radial_r(cth, sth, th, z, geo, harm, defects, pat):
             kprev += 1
         r += harm[i, 1] * ck + harm[i, 2] * sk
     for i in range(defects.shape[0]):
-        dth = _wrap_pi(th - defects[i, 0])
-        ds = R0 * dth
         dz = z - defects[i, 1]
-        q = ds * ds / (2.0 * defects[i, 3] ** 2) + dz * dz / (2.0 * defects[i, 4] ** 2)
+        qz = dz * dz / (2.0 * defects[i, 4] ** 2)
+        if qz >= 40.0:
+            continue
+        # angular distance from cos/sin; the chord bounds the arc, so far dents cost no atan2
+        cd = cth * defects[i, 5] + sth * defects[i, 6]
+        if 2.0 * R0 * R0 * (1.0 - cd) > 80.0 * defects[i, 3] ** 2:
+            continue
+        sd = sth * defects[i, 5] - cth * defects[i, 6]
+        ds = R0 * math.atan2(sd, cd)
+        q = ds * ds / (2.0 * defects[i, 3] ** 2) + qz
         if q < 40.0:
             r -= defects[i, 2] * math.exp(-q)
     ptype = pat[0]
@@ -248,14 +258,12 @@ def radial_r(cth, sth, th, z, geo, harm, defects, pat):
 
 
 @njit(cache=True, error_model="numpy")
-def radial_grad(th, z, geo, harm, defects):
+def radial_grad(cth, sth, z, geo, harm, defects):
     """(∂r/∂θ, ∂r/∂z) of the smooth radial field (no pattern), analytically."""
     R0 = geo[12]
     L = 2.0 * geo[13]
     drdz = geo[14] - geo[15] * 8.0 * z / (L * L)
     drdth = 0.0
-    cth = math.cos(th)
-    sth = math.sin(th)
     ck, sk = 1.0, 0.0
     kprev = 0
     for i in range(harm.shape[0]):
@@ -265,17 +273,62 @@ def radial_grad(th, z, geo, harm, defects):
             kprev += 1
         drdth += k * (-harm[i, 1] * sk + harm[i, 2] * ck)
     for i in range(defects.shape[0]):
-        dth = _wrap_pi(th - defects[i, 0])
-        ds = R0 * dth
         dz = z - defects[i, 1]
-        s2 = defects[i, 3] ** 2
         z2 = defects[i, 4] ** 2
-        q = ds * ds / (2.0 * s2) + dz * dz / (2.0 * z2)
+        qz = dz * dz / (2.0 * z2)
+        if qz >= 40.0:
+            continue
+        s2 = defects[i, 3] ** 2
+        cd = cth * defects[i, 5] + sth * defects[i, 6]
+        if 2.0 * R0 * R0 * (1.0 - cd) > 80.0 * s2:
+            continue
+        sd = sth * defects[i, 5] - cth * defects[i, 6]
+        ds = R0 * math.atan2(sd, cd)
+        q = ds * ds / (2.0 * s2) + qz
         if q < 40.0:
             e = defects[i, 2] * math.exp(-q)
             drdth += e * ds * R0 / s2
             drdz += e * dz / z2
     return drdth, drdz
+
+
+@njit(cache=True, error_model="numpy")
+def radial_rg(cth, sth, z, geo, harm, defects):
+    """r and (∂r/∂θ, ∂r/∂z) of the smooth radial field (gauge pin: no pattern) in one pass."""
+    R0 = geo[12]
+    L = 2.0 * geo[13]
+    u = 2.0 * z / L
+    r = R0 + geo[14] * z + geo[15] * (1.0 - u * u) + geo[18]
+    drdz = geo[14] - geo[15] * 8.0 * z / (L * L)
+    drdth = 0.0
+    ck, sk = 1.0, 0.0
+    kprev = 0
+    for i in range(harm.shape[0]):
+        k = int(harm[i, 0])
+        while kprev < k:
+            ck, sk = ck * cth - sk * sth, sk * cth + ck * sth
+            kprev += 1
+        r += harm[i, 1] * ck + harm[i, 2] * sk
+        drdth += k * (-harm[i, 1] * sk + harm[i, 2] * ck)
+    for i in range(defects.shape[0]):
+        dz = z - defects[i, 1]
+        z2 = defects[i, 4] ** 2
+        qz = dz * dz / (2.0 * z2)
+        if qz >= 40.0:
+            continue
+        s2 = defects[i, 3] ** 2
+        cd = cth * defects[i, 5] + sth * defects[i, 6]
+        if 2.0 * R0 * R0 * (1.0 - cd) > 80.0 * s2:
+            continue
+        sd = sth * defects[i, 5] - cth * defects[i, 6]
+        ds = R0 * math.atan2(sd, cd)
+        q = ds * ds / (2.0 * s2) + qz
+        if q < 40.0:
+            e = defects[i, 2] * math.exp(-q)
+            r -= e
+            drdth += e * ds * R0 / s2
+            drdz += e * dz / z2
+    return r, drdth, drdz
 
 
 @njit(cache=True, error_model="numpy")
@@ -299,8 +352,8 @@ def _cyl_f(t, p1, p2, pa, d1, d2, da, cphi, sphi, geo, harm, defects, pat):
     # part angle θ = world angle − φ (the part has turned by φ)
     cth = cw * cphi + sw * sphi
     sth = sw * cphi - cw * sphi
-    # θ itself is needed only by dents and patterns (harmonics use cos/sin directly)
-    th = math.atan2(sth, cth) if (defects.shape[0] > 0 or pat[0] != 0.0) else 0.0
+    # θ itself is needed only by patterns (harmonics and dents use cos/sin directly)
+    th = math.atan2(sth, cth) if pat[0] != 0.0 else 0.0
     return rho - radial_r(cth, sth, th, z, geo, harm, defects, pat), th, z
 
 
@@ -355,7 +408,7 @@ def intersect(ox, oy, oz, dx, dy, dz, kind, geo, harm, defects, pat, nmarch, cph
         q1 = dx * geo[6] + dy * geo[7] + dz * geo[8]
         q2 = dx * geo[9] + dy * geo[10] + dz * geo[11]
         if q2 >= 0.0:
-            return False, 0.0, 0.0, 0.0
+            return False, 0.0, 0.0, 0.0, np.nan, np.nan
         hmax, hmin = geo[16], geo[17]
         ta = (p2 - hmax) / (-q2)
         tb = (p2 - hmin) / (-q2)
@@ -375,11 +428,11 @@ def intersect(ox, oy, oz, dx, dy, dz, kind, geo, harm, defects, pat, nmarch, cph
                     break
                 tprev, fprev = tk, fk
             if not found:
-                return False, 0.0, 0.0, 0.0
+                return False, 0.0, 0.0, 0.0, np.nan, np.nan
             t, u, v = _root(fprev, fk, tprev, tk, 0, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
         if abs(u) > geo[19] or abs(v) > geo[20]:
-            return False, 0.0, 0.0, 0.0
-        return True, t, u, v
+            return False, 0.0, 0.0, 0.0, np.nan, np.nan
+        return True, t, u, v, np.nan, np.nan
     # cylinder: axis point geo[0:3], axis a geo[3:6], e1 geo[6:9], e2 geo[9:12]
     rx, ry, rz = ox - geo[0], oy - geo[1], oz - geo[2]
     p0 = rx * geo[6] + ry * geo[7] + rz * geo[8]
@@ -390,47 +443,60 @@ def intersect(ox, oy, oz, dx, dy, dz, kind, geo, harm, defects, pat, nmarch, cph
     q2 = dx * geo[3] + dy * geo[4] + dz * geo[5]
     qa = q0 * q0 + q1 * q1
     if qa <= 0.0:
-        return False, 0.0, 0.0, 0.0
+        return False, 0.0, 0.0, 0.0, np.nan, np.nan
     qb = p0 * q0 + p1 * q1
     pp = p0 * p0 + p1 * p1
     rmax, rmin = geo[16], geo[17]
     disc = qb * qb - qa * (pp - rmax * rmax)
     if disc < 0.0:
-        return False, 0.0, 0.0, 0.0
+        return False, 0.0, 0.0, 0.0, np.nan, np.nan
     ta = (-qb - math.sqrt(disc)) / qa
     disc_i = qb * qb - qa * (pp - rmin * rmin)
     tb = (-qb - math.sqrt(disc_i)) / qa if disc_i >= 0.0 else -qb / qa
     if ta < 0.0:
-        return False, 0.0, 0.0, 0.0
+        return False, 0.0, 0.0, 0.0, np.nan, np.nan
+    g1 = np.nan
+    g2 = np.nan
     if nmarch <= 1 and disc_i >= 0.0:
-        # smooth part: safeguarded Newton from the nominal cylinder, using dρ/dt (∂r/∂t is tiny)
+        # smooth part: safeguarded Newton from the nominal cylinder with the full derivative
+        # df/dt = dρ/dt − ∂r/∂θ·dθ/dt − ∂r/∂z·dz/dt (quadratic convergence: two or three steps)
         disc_n = qb * qb - qa * (pp - geo[12] * geo[12])
         t = (-qb - math.sqrt(max(disc_n, 0.0))) / qa
         lo, hi = ta, tb
         ok = False
         for _ in range(12):
-            f, th, z = _cyl_f(t, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
+            x = p0 + t * q0
+            y = p1 + t * q1
+            zz = p2 + t * q2
+            rho2 = x * x + y * y
+            rho = math.sqrt(rho2)
+            cw = x / rho
+            sw = y / rho
+            cth = cw * cphi + sw * sphi
+            sth = sw * cphi - cw * sphi
+            r, g1, g2 = radial_rg(cth, sth, zz, geo, harm, defects)
+            f = rho - r
             if f > 0.0:
                 lo = t
             else:
                 hi = t
-            x = p0 + t * q0
-            y = p1 + t * q1
-            drho = (x * q0 + y * q1) / math.sqrt(x * x + y * y)
-            if drho >= -1e-12:
+            df = (x * q0 + y * q1) / rho - g1 * (x * q1 - y * q0) / rho2 - g2 * q2
+            if df >= -1e-12:
                 break
-            tn = t - f / drho
+            step = f / df
+            tn = t - step
             if not (tn >= lo and tn <= hi):
                 break
             t = tn
-            if abs(f / drho) < 1e-10:
+            if abs(step) < 1e-7:  # quadratic: the remaining error is ~1e-13 mm
                 ok = True
                 break
         if not ok:
+            g1 = np.nan
             fa, _, _ = _cyl_f(ta, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
             fb, _, _ = _cyl_f(tb, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
             if fb > 0.0 or fa < 0.0:
-                return False, 0.0, 0.0, 0.0
+                return False, 0.0, 0.0, 0.0, np.nan, np.nan
             t, th, z = _root(fa, fb, ta, tb, 1, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
         # part-frame angle of the hit
         x = p0 + t * q0
@@ -452,15 +518,15 @@ def intersect(ox, oy, oz, dx, dy, dz, kind, geo, harm, defects, pat, nmarch, cph
                 break
             tprev, fprev = tk, fk
         if not found:
-            return False, 0.0, 0.0, 0.0
+            return False, 0.0, 0.0, 0.0, np.nan, np.nan
         t, th, z = _root(fprev, fk, tprev, tk, 1, p0, p1, p2, q0, q1, q2, cphi, sphi, geo, harm, defects, pat)
     if abs(z) > geo[13]:
-        return False, 0.0, 0.0, 0.0
-    return True, t, th, z
+        return False, 0.0, 0.0, 0.0, np.nan, np.nan
+    return True, t, th, z, g1, g2
 
 
 @njit(cache=True, error_model="numpy")
-def surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat):
+def surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat, g1, g2):
     """Unit outward normal (world) at surface coordinates (a, b) by central differences of the field.
 
     Across a wall (a step in the field) the difference quotient is large, so the normal turns into
@@ -478,22 +544,26 @@ def surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat):
         R0 = geo[12]
         th = a
         z = b
-        if pat[0] == 0.0:
-            drdth, drdz = radial_grad(th, z, geo, harm, defects)
+        cth = math.cos(th)
+        sth = math.sin(th)
+        if not math.isnan(g1):
+            drdth, drdz = g1, g2  # from the intersection's last Newton step
+            r0 = R0 + geo[18]
+        elif pat[0] == 0.0:
+            drdth, drdz = radial_grad(cth, sth, z, geo, harm, defects)
             r0 = R0 + geo[18]  # slope/r: the µm-level form error in r changes it by < 1e-6
         else:
             dth = h / R0
             rp = radial_r(math.cos(th + dth), math.sin(th + dth), th + dth, z, geo, harm, defects, pat)
             rm = radial_r(math.cos(th - dth), math.sin(th - dth), th - dth, z, geo, harm, defects, pat)
-            r0 = radial_r(math.cos(th), math.sin(th), th, z, geo, harm, defects, pat)
-            rzp = radial_r(math.cos(th), math.sin(th), th, z + h, geo, harm, defects, pat)
-            rzm = radial_r(math.cos(th), math.sin(th), th, z - h, geo, harm, defects, pat)
+            r0 = radial_r(cth, sth, th, z, geo, harm, defects, pat)
+            rzp = radial_r(cth, sth, th, z + h, geo, harm, defects, pat)
+            rzm = radial_r(cth, sth, th, z - h, geo, harm, defects, pat)
             drdth = (rp - rm) / (2 * dth)
             drdz = (rzp - rzm) / (2 * h)
-        # world angle of the point
-        thw = th
-        cw = math.cos(thw) * cphi - math.sin(thw) * sphi
-        sw = math.sin(thw) * cphi + math.cos(thw) * sphi
+        # world angle of the point: θ_world = θ + φ
+        cw = cth * cphi - sth * sphi
+        sw = sth * cphi + cth * sphi
         # radial and tangential unit vectors in world
         erx = cw * geo[6] + sw * geo[9]
         ery = cw * geo[7] + sw * geo[10]
@@ -510,9 +580,9 @@ def surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat):
 
 
 @njit(cache=True, error_model="numpy")
-def shade(kind, a, b, px, py, pz, dx, dy, dz, cphi, sphi, geo, harm, defects, pat, tex, texp, mat, light):
+def shade(kind, a, b, px, py, pz, dx, dy, dz, cphi, sphi, geo, harm, defects, pat, tex, texp, mat, light, g1, g2):
     """Radiance (relative: 1 = white Lambertian facing the strobe at the reference distance)."""
-    nx, ny, nz = surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat)
+    nx, ny, nz = surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat, g1, g2)
     dn = math.sqrt(dx * dx + dy * dy + dz * dz)
     vx, vy, vz = -dx / dn, -dy / dn, -dz / dn
     ndv = nx * vx + ny * vy + nz * vz
@@ -561,6 +631,31 @@ def shade(kind, a, b, px, py, pz, dx, dy, dz, cphi, sphi, geo, harm, defects, pa
     return alb * cos_i * fall + spec + light[L_AMBIENT]
 
 
+@njit(cache=True, error_model="numpy")
+def _misses_cylinder(x, y, Rcw, C, geo, px_rad):
+    """True if the whole pixel around ray (x, y, 1) passes outside the bounding cylinder r_max.
+
+    Conservative: the pixel's samples lie within ``px_rad`` (≥ √2/2 px, in normalised units)
+    of the centre ray, i.e. within ``t·px_rad`` mm at range t."""
+    wx = Rcw[0, 0] * x + Rcw[0, 1] * y + Rcw[0, 2]
+    wy = Rcw[1, 0] * x + Rcw[1, 1] * y + Rcw[1, 2]
+    wz = Rcw[2, 0] * x + Rcw[2, 1] * y + Rcw[2, 2]
+    rx, ry, rz = C[0] - geo[0], C[1] - geo[1], C[2] - geo[2]
+    p0 = rx * geo[6] + ry * geo[7] + rz * geo[8]
+    p1 = rx * geo[9] + ry * geo[10] + rz * geo[11]
+    q0 = wx * geo[6] + wy * geo[7] + wz * geo[8]
+    q1 = wx * geo[9] + wy * geo[10] + wz * geo[11]
+    qa = q0 * q0 + q1 * q1
+    if qa <= 0.0:
+        return True
+    tc = -(p0 * q0 + p1 * q1) / qa
+    dx = p0 + tc * q0
+    dy = p1 + tc * q1
+    # range along the ray at closest approach bounds the footprint (plus the part's radius)
+    reach = (abs(tc) + geo[16] * 2.0) * px_rad * 1.5
+    return math.sqrt(dx * dx + dy * dy) > geo[16] + reach
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
 def render_view(cam, Rcw, C, W, H, kind, geo, harm, defects, pat, nmarch, tex, texp, mat, light,
                 samples, phi0, background, out_rad, out_depth, out_a, out_b, out_vis):
@@ -584,6 +679,9 @@ def render_view(cam, Rcw, C, W, H, kind, geo, harm, defects, pat, nmarch, tex, t
             gx, gy = xc, yc
             _, _, j11, j12, j21, j22 = _distort_jac(xc, yc, d)
             det = j11 * j22 - j12 * j21
+            if kind == 1 and _misses_cylinder(xc, yc, Rcw, C, geo, 1.0 / fx + 1.0 / fy):
+                out_rad[row, col] = background  # every sample of this pixel passes the part by
+                continue
             for s in range(ns):
                 u = col + samples[s, 0]
                 v = row + samples[s, 1]
@@ -606,13 +704,13 @@ def render_view(cam, Rcw, C, W, H, kind, geo, harm, defects, pat, nmarch, tex, t
                 wz = Rcw[2, 0] * x + Rcw[2, 1] * y + Rcw[2, 2]
                 cphi = cph[s]
                 sphi = sph[s]
-                hit, t, a, b = intersect(C[0], C[1], C[2], wx, wy, wz, kind, geo, harm, defects, pat, nmarch, cphi, sphi)
+                hit, t, a, b, g1, g2 = intersect(C[0], C[1], C[2], wx, wy, wz, kind, geo, harm, defects, pat, nmarch, cphi, sphi)
                 w = samples[s, 3]
                 if hit:
                     px = C[0] + t * wx
                     py = C[1] + t * wy
                     pz = C[2] + t * wz
-                    acc += w * shade(kind, a, b, px, py, pz, wx, wy, wz, cphi, sphi, geo, harm, defects, pat, tex, texp, mat, light)
+                    acc += w * shade(kind, a, b, px, py, pz, wx, wy, wz, cphi, sphi, geo, harm, defects, pat, tex, texp, mat, light, g1, g2)
                     if samples[s, 4] > 0.0:
                         out_vis[row, col] = True
                         out_depth[row, col] = t

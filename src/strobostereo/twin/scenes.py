@@ -389,7 +389,7 @@ def _plate_frame(d):
 
 
 def _board(name, d) -> Scene:
-    s = Scene(name=name, params=d, kind=0, geo=np.zeros(24), feats=np.zeros((0, 6)), defects=np.zeros((0, 5)),
+    s = Scene(name=name, params=d, kind=0, geo=np.zeros(24), feats=np.zeros((0, 6)), defects=np.zeros((0, 7)),
               pat=np.zeros(8), nmarch=1, material="board", rotating=False, truth={})
     s.truth = {"pattern": d["pattern"], "square_mm": d["square_mm"],
                "object_points_mm": "corner (i, j) at (i·square_mm, j·square_mm, 0), i along cols"}
@@ -443,7 +443,7 @@ def _plate(name, d) -> Scene:
     if pads:
         truth["pads"] = pads
         truth["pad_heights_mm"] = [p["height_mm"] for p in pads]
-    return Scene(name=name, params=d, kind=0, geo=geo, feats=feats, defects=np.zeros((0, 5)), pat=np.zeros(8),
+    return Scene(name=name, params=d, kind=0, geo=geo, feats=feats, defects=np.zeros((0, 7)), pat=np.zeros(8),
                  nmarch=nmarch, material=d["material"], rotating=False, truth=truth)
 
 
@@ -467,7 +467,7 @@ def _rotating(name, d) -> Scene:
     L = d["length_mm"]
     film = d["film_um"] * 1e-3 if d["material"] == "fluorescent" else 0.0
     harm = np.zeros((0, 3))
-    defects = np.zeros((0, 5))
+    defects = np.zeros((0, 7))
     pat = np.zeros(8)
     taper = barrel = 0.0
     dmax = dmin = 0.0  # radial excursions above/below R0
@@ -485,7 +485,9 @@ def _rotating(name, d) -> Scene:
             rows.append([h["order"], h["amplitude_um"], h["phase_deg"]])
         rows.sort(key=lambda r: r[0])
         harm = np.array([[k, amp * 1e-3 * math.cos(math.radians(ph)), amp * 1e-3 * math.sin(math.radians(ph))] for k, amp, ph in rows], float).reshape(-1, 3)
-        defects = np.array([[math.radians(q["theta_deg"]), q["z_mm"], q["depth_um"] * 1e-3, q["width_mm"], q["width_mm"]] for q in d["defects"]], float).reshape(-1, 5)
+        defects = np.array([[math.radians(q["theta_deg"]), q["z_mm"], q["depth_um"] * 1e-3, q["width_mm"], q["width_mm"],
+                             math.cos(math.radians(q["theta_deg"])), math.sin(math.radians(q["theta_deg"]))] for q in d["defects"]],
+                           float).reshape(-1, 7)
         taper = d["taper_um_per_mm"] * 1e-3
         barrel = d["barrel_um"] * 1e-3
         amp = float(np.hypot(harm[:, 1], harm[:, 2]).sum()) if harm.size else 0.0

@@ -16,8 +16,8 @@ def test_warp_right_into_left_through_true_depth(name):
     fr = render_frame(rig, sc, angle_deg=30.0, noise=False)
     warped, valid = warp_right_to_left(fr, rig)
     if name == "gauge-pin":
-        th = (fr.surface_left[..., 0] + 180) % 360 - 180 - 30.0
-        valid &= np.abs((th + 180) % 360 - 180) < 60  # the side both cameras see at < 60° from the normal
+        th_world = (fr.surface_left[..., 0] + 30.0 + 180) % 360 - 180  # θ_world = θ_part + φ
+        valid &= np.abs(th_world) < 60  # the side both cameras see at < 60° from the normal
     s = residual_shift_px(fr.radiance_left, warped, valid, block=12)
     assert len(s) >= 30
     rms = np.sqrt((s ** 2).mean(0))

@@ -1,0 +1,217 @@
+"""Digital-twin benchmark: render speed, intersection vs trimesh, warp consistency vs cv2.remap,
+calibration recovery. Run: ``python benchmarks/twin.py [--quick]``.
+
+Speed is measured with numba on 2 threads; the machine may be shared, so the load average is
+printed and CPU time is reported beside wall time (CPU/2 is the wall time two free cores would give).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+
+import cv2
+import numba
+import numpy as np
+from numba import njit
+from rich.console import Console
+from rich.table import Table
+
+from strobostereo.twin import load_rig, make_scene, render_frame
+from strobostereo.twin import _kernels as K
+from strobostereo.twin.checks import residual_shift_px, warp_right_to_left
+
+console = Console()
+
+
+def bench_speed(reps: int):
+    rows = []
+    for label, scale in (("1.0 MP pair (1155×866)", math.sqrt(1e6 / (1280 * 960))), ("1.23 MP pair (1280×960)", 1.0)):
+        rig = load_rig("default", scale=scale)
+        sc = make_scene("gauge-pin")
+        render_frame(rig, sc)  # compile / texture
+        walls, cpus = [], []
+        for _ in range(reps):
+            t, c = time.perf_counter(), time.process_time()
+            render_frame(rig, sc)
+            walls.append(time.perf_counter() - t)
+            cpus.append(time.process_time() - c)
+        rows.append((label, min(walls), float(np.median(walls)), min(cpus)))
+    return rows
+
+
+@njit(error_model="numpy")
+def _our_intersect(o, d, geo, harm, defects, pat):
+    out = np.full(d.shape[0], np.nan)
+    for i in range(d.shape[0]):
+        hit, t, a, b, g1, g2 = K.intersect(o[0], o[1], o[2], d[i, 0], d[i, 1], d[i, 2], 1, geo, harm, defects, pat, 1, 1.0, 0.0)
+        if hit:
+            out[i] = t
+    return out
+
+
+def bench_intersection(n_trimesh: int):
+    import trimesh
+    import trimesh.ray.ray_triangle as rt
+
+    rig = load_rig("default")
+    sc = make_scene("gauge-pin", harmonics=[], defects=[], taper_um_per_mm=0.0, barrel_um=0.0)
+    cam = rig.left
+    rng = np.random.default_rng(0)
+    n = 200_000
+    x = rng.uniform(-0.035, 0.035, n)
+    y = rng.uniform(-0.06, 0.06, n)
+    d = np.column_stack([x, y, np.ones(n)]) @ cam.R_wc  # world directions, camera-z = 1
+    o = cam.C_mm.copy()
+    _our_intersect(o, d[:10], sc.geo, sc.feats, sc.defects, sc.pat)
+    t0 = time.process_time()
+    ours = _our_intersect(o, d, sc.geo, sc.feats, sc.defects, sc.pat)
+    t_ours = (time.process_time() - t0) / n
+    # analytic reference: the ray–circle quadratic of a perfect cylinder (axis through A along a)
+    A, a = sc.geo[0:3], sc.geo[3:6]
+    R = sc.geo[12]
+    p = o - A
+    pp = p - np.dot(p, a) * a
+    dd = d - (d @ a)[:, None] * a
+    qa = (dd * dd).sum(1)
+    qb = dd @ pp
+    qc = pp @ pp - R * R
+    disc = qb * qb - qa * qc
+    ref = np.where(disc >= 0, (-qb - np.sqrt(np.maximum(disc, 0))) / qa, np.nan)
+    zhit = (p @ a) + ref * (d @ a)
+    ref[np.abs(zhit) > sc.geo[13]] = np.nan
+    err_ours = np.nanmax(np.abs(ours - ref))
+    mesh = trimesh.creation.cylinder(radius=R, height=2 * sc.geo[13], sections=4096,
+                                     transform=_cyl_transform(A, a))
+    inter = rt.RayMeshIntersector(mesh)
+    sel = np.arange(n_trimesh)
+    t0 = time.process_time()
+    loc, ir, _ = inter.intersects_location(np.tile(o, (n_trimesh, 1)), d[sel], multiple_hits=False)
+    t_tm = (time.process_time() - t0) / n_trimesh
+    # trimesh returns points; convert to the same ray parameter (camera-z depth)
+    tm = np.full(n_trimesh, np.nan)
+    tm[ir] = np.einsum("ij,ij->i", loc - o, d[sel][ir]) / np.einsum("ij,ij->i", d[sel][ir], d[sel][ir])
+    err_tm = np.nanmax(np.abs(tm - ref[sel]))
+    return t_ours, t_tm, err_ours, err_tm, int(np.isfinite(ref).sum())
+
+
+def _cyl_transform(A, a):
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(z, a)
+    s, c = np.linalg.norm(v), np.dot(z, a)
+    if s < 1e-12:
+        Rm = np.eye(3)
+    else:
+        vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+        Rm = np.eye(3) + vx + vx @ vx * ((1 - c) / s ** 2)
+    T = np.eye(4)
+    T[:3, :3] = Rm
+    T[:3, 3] = A
+    return T
+
+
+def bench_warp(scale: float):
+    rig = load_rig("default", scale=scale)
+    out = []
+    for name in ("plate", "gauge-pin"):
+        sc = make_scene(name, speckle_mm=4 * rig.object_pixel_mm())
+        fr = render_frame(rig, sc, angle_deg=30.0, noise=False)
+        warped, valid = warp_right_to_left(fr, rig)
+        if name == "gauge-pin":
+            th = (fr.surface_left[..., 0] + 30.0 + 180) % 360 - 180  # world angle θ + φ
+            valid &= np.abs(th) < 60
+        s = residual_shift_px(fr.radiance_left, warped, valid, block=16)
+        # peer: cv2.remap with INTER_CUBIC on the same true maps
+        cal = rig.calibration()
+        from strobostereo.twin.checks import left_points_mm
+
+        X = left_points_mm(fr, rig).reshape(-1, 3)
+        okp = np.isfinite(X[:, 2])
+        uvr = np.full((X.shape[0], 2), np.nan)
+        uvr[okp] = cal.right.project(X[okp] @ cal.R.T + cal.T)
+        h, w = fr.depth_left_mm.shape
+        mx = np.nan_to_num(uvr[:, 0]).reshape(h, w).astype(np.float32)
+        my = np.nan_to_num(uvr[:, 1]).reshape(h, w).astype(np.float32)
+        remapped = cv2.remap(fr.radiance_right.astype(np.float32), mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
+        s2 = residual_shift_px(fr.radiance_left, remapped.astype(float), valid, block=16)
+        out.append((name, len(s), np.sqrt((s ** 2).mean(0)), np.sqrt((s2 ** 2).mean(0))))
+    return out
+
+
+def bench_calibration(scale: float, n_poses: int, noise: bool):
+    rig = load_rig("default", scale=scale)
+    sc = make_scene("board", n_poses=n_poses)
+    cal = rig.calibration()
+    cols, rows = sc.params["pattern"]
+    obj = np.zeros((rows * cols, 3), np.float32)
+    obj[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * sc.params["square_mm"]
+    objs, L, R = [], [], []
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-5)
+    for i in range(n_poses):
+        fr = render_frame(rig, sc, trigger_index=i, noise=noise, seed=i)
+        pts = []
+        for img in (fr.pair.left, fr.pair.right):
+            g8 = (img.astype(np.float32) * (255 / 4095)).astype(np.uint8)
+            f, c = cv2.findChessboardCorners(g8, (cols, rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+            if not f:
+                break
+            pts.append(cv2.cornerSubPix(img.astype(np.float32), c, (5, 5), (-1, -1), crit))
+        if len(pts) == 2:
+            objs.append(obj)
+            L.append(pts[0])
+            R.append(pts[1])
+    size = rig.image_size
+    rl, Kl, dl, _, _ = cv2.calibrateCamera(objs, L, size, None, None)
+    rr, Kr, dr, _, _ = cv2.calibrateCamera(objs, R, size, None, None)
+    res = cv2.stereoCalibrate(objs, L, R, Kl, dl, Kr, dr, size, flags=cv2.CALIB_FIX_INTRINSIC,
+                              criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 200, 1e-10))
+    T = res[6]
+    return (len(objs), res[0], 100 * (Kl[0, 0] / cal.left.fx - 1), 100 * (Kr[0, 0] / cal.right.fx - 1),
+            float(np.linalg.norm(T) - cal.baseline_mm))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="fewer repeats and smaller renders")
+    args = ap.parse_args()
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    console.print(f"numba threads {numba.get_num_threads()}, cores {os.cpu_count()}, load average before {os.getloadavg()}")
+
+    t = Table(title="render speed: gauge-pin stereo pair, 3×3 supersampling, noise on (target <= 2 s on 2 cores)")
+    for c in ("image", "wall best s", "wall median s", "CPU s", "CPU/2 s (2 free cores)", "target s", "ratio CPU/2 : target"):
+        t.add_column(c)
+    for label, wb, wm, cpu in bench_speed(2 if args.quick else 4):
+        t.add_row(label, f"{wb:.2f}", f"{wm:.2f}", f"{cpu:.2f}", f"{cpu / 2:.2f}", "2.00", f"{cpu / 2 / 2.0:.2f}")
+    console.print(t)
+    console.print(f"load average after speed runs {os.getloadavg()}")
+
+    t_o, t_t, e_o, e_t, nhit = bench_intersection(2000 if args.quick else 5000)
+    t = Table(title="ray–cylinder intersection (perfect Ø8 mm pin, 1 thread CPU time) vs trimesh 4096-facet mesh (rtree)")
+    for c in ("figure", "ours", "trimesh", "ratio trimesh/ours"):
+        t.add_column(c)
+    t.add_row("time per ray", f"{t_o * 1e9:.0f} ns", f"{t_t * 1e6:.0f} µs", f"{t_t / t_o:.0f}")
+    t.add_row("max depth error vs analytic", f"{e_o * 1e6:.2e} nm", f"{e_t * 1e6:.2e} nm", f"{e_t / max(e_o, 1e-15):.1e}")
+    console.print(t)
+
+    scale = 0.25 if args.quick else 0.5
+    t = Table(title=f"warp right → left through the true depth, residual shift rms (px), scale {scale} (target < 0.005)")
+    for c in ("scene", "blocks", "ours (map_coordinates order 3) x, y", "cv2.remap INTER_CUBIC x, y", "ratio remap/ours"):
+        t.add_column(c)
+    for name, nb, r_o, r_p in bench_warp(scale):
+        t.add_row(name, str(nb), f"{r_o[0]:.4f}, {r_o[1]:.4f}", f"{r_p[0]:.4f}, {r_p[1]:.4f}", f"{np.linalg.norm(r_p) / np.linalg.norm(r_o):.1f}")
+    console.print(t)
+
+    t = Table(title="plain OpenCV calibration of rendered boards (scale 0.375, 10 poses) vs the twin's exact rig")
+    for c in ("images", "views", "stereo rms px", "fx err left %", "fx err right %", "baseline err mm", "target"):
+        t.add_column(c)
+    for noise in (False, True):
+        nv, rms, el, er, eb = bench_calibration(0.375, 10, noise)
+        t.add_row("noisy 12-bit" if noise else "noise-free", str(nv), f"{rms:.4f}", f"{el:+.4f}", f"{er:+.4f}", f"{eb:+.4f}", "0.05 %, 0.02 mm")
+    console.print(t)
+    console.print(f"load average at end {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()
