@@ -1,6 +1,6 @@
 """Stereo calibration: pairing, detection, per-camera then joint solve, outlier views, errors.
 
-The solve follows the seed (§2.2, eqs 4–8) and Zhang (PAMI 2000): each camera is calibrated
+The solve follows the seed (§2.2: pinhole eqs 2–3, Brown distortion eqs 4–8) and Zhang (PAMI 2000): each camera is calibrated
 alone (``cv2.calibrateCameraExtended``, which initialises from homographies), then the pair is
 refined jointly from those intrinsics (``cv2.stereoCalibrateExtended`` with
 ``CALIB_USE_INTRINSIC_GUESS``); a cold joint start converges badly (shared/NOTES.md).

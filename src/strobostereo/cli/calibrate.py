@@ -85,6 +85,8 @@ def calibrate_cmd(
     square_mm: float = typer.Option(25.0, "--square-mm", help="Square side / circle pitch in mm."),
     marker_mm: Optional[float] = typer.Option(None, "--marker-mm", help="ChArUco marker side in mm (default 0.7 × square)."),
     dictionary: str = typer.Option("DICT_5X5_100", "--dictionary", help="ChArUco ArUco dictionary."),
+    charuco_legacy: bool = typer.Option(False, "--charuco-legacy",
+                                        help="ChArUco pattern of OpenCV < 4.6 / calib.io (even row counts)."),
     left: Optional[str] = typer.Option(None, "--left", help="Glob of the left images (relative to FOLDER)."),
     right: Optional[str] = typer.Option(None, "--right", help="Glob of the right images (relative to FOLDER)."),
     model: str = typer.Option("brown", "--model", help="brown (k1 k2 p1 p2 k3), rational (+k4–k6), thin-prism, rational-thin-prism."),
@@ -104,6 +106,6 @@ def calibrate_cmd(
         raise InputError(str(folder), "image folder not found")
     if jobs < 1:
         raise InputError("--jobs", f"must be ≥ 1, got {jobs}")
-    b = Board(board, cols, rows, square_mm, marker_mm, dictionary)
+    b = Board(board, cols, rows, square_mm, marker_mm, dictionary, legacy=charuco_legacy)
     result = run_calibration(folder, b, left, right, model, fix, outlier_k, detector, jobs)
     emit(result, output, report, as_json)
