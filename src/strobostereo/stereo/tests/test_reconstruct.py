@@ -82,3 +82,23 @@ def test_bad_inputs(scene):
         StereoReconstructor(cal, "slow")
     with pytest.raises(InputError, match="depth range"):
         StereoReconstructor(cal, "fast", depth_range_mm=(300, 200))
+
+
+def test_vertical_rig():
+    """Right camera below the left one: rectification is vertical, matching runs on the transposed pair."""
+    import cv2
+
+    from strobostereo.core import CameraModel, StereoCalibration
+
+    K = np.array([[600.0, 0, 160.0], [0, 600.0, 120.0], [0, 0, 1]])
+    R, _ = cv2.Rodrigues(np.array([np.deg2rad(3.0), 0.002, 0.001]))
+    cal = StereoCalibration(CameraModel(K, np.zeros(5), (320, 240)), CameraModel(K, np.zeros(5), (320, 240)),
+                            R, -R @ np.array([0.3, 40.0, 0.5]))
+    L, Rr, Z = render_plane(cal, noise=0.003)
+    rc = StereoReconstructor(cal, "precise", depth_range_mm=(250, 350))
+    assert rc.rect.vertical
+    rec = rc(FramePair(L, Rr))
+    ok = np.isfinite(rec.depth.depth_mm)
+    assert ok.mean() > 0.2
+    err = rec.depth.depth_mm[ok] - Z[ok]
+    assert abs(np.median(err)) < 0.01 and np.std(err) < 0.05
