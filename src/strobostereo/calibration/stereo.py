@@ -1,7 +1,7 @@
 """Stereo calibration: pairing, detection, per-camera then joint solve, outlier views, errors.
 
 The solve follows the seed (§2.2: pinhole eqs 2–3, Brown distortion eqs 4–8) and Zhang (PAMI 2000): each camera is calibrated
-alone (``cv2.calibrateCameraExtended``, which initialises from homographies), then the pair is
+alone (``cv2.calibrateCamera``, which initialises from homographies), then the pair is
 refined jointly from those intrinsics (``cv2.stereoCalibrateExtended`` with
 ``CALIB_USE_INTRINSIC_GUESS``); a cold joint start converges badly (shared/NOTES.md).
 
@@ -271,8 +271,9 @@ def solve_stereo(views: Sequence[ViewData], image_size: tuple[int, int], model: 
     cams = []
     for pts in (pl, pr):
         # Per-camera Zhang calibration; its result is the initial guess of the joint solve.
-        rms, K, D, *_ = cv2.calibrateCameraExtended(obj, pts, image_size, None, np.zeros(nd),
-                                                    flags=cam_flags, criteria=_CRITERIA)
+        # (plain calibrateCamera: its per-camera deviations are superseded by the joint ones)
+        rms, K, D, *_ = cv2.calibrateCamera(obj, pts, image_size, None, np.zeros(nd),
+                                            flags=cam_flags, criteria=_CRITERIA)
         cams.append((rms, K, D))
     (rms_l, K1, D1), (rms_r, K2, D2) = cams
     # OpenCV 5 may hand back all 14 coefficients; the ones beyond the model are held at 0.
