@@ -43,6 +43,7 @@ class ZoneSolution:
     iterations: int
     polished: bool
     converged: bool  # the last LP found no descent direction: first-order (Kuhn–Tucker) optimal
+    kkt_residual: float = float("inf")  # see kkt_residual(); ≤ 1e-6 certifies a stationary point
 
 
     @property
@@ -185,7 +186,89 @@ def _polish(fun: DistJac, p, kind, outer, inner, iters=20):
     return x[:k]
 
 
-def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 200, what: str = "points",
+def _sqp_polish(fun: DistJac, p, kind, d):
+    """SLSQP on the smooth reformulation (min t − s s.t. s ≤ d_i(p) ≤ t) over the near-active points.
+
+    Used when the SLP has not converged: at a non-vertex optimum (fewer contacts than
+    parameters) the LP steps zig-zag and converge only linearly, while SLSQP's quasi-Newton
+    model of the Lagrangian converges superlinearly.
+    """
+    from scipy.optimize import minimize
+
+    k = p.size
+    z = float(d.max() - d.min())
+    band = max(0.05 * z, 1e-9)
+    O = np.flatnonzero(d >= d.max() - band) if kind in ("MZ", "MC") else np.zeros(0, int)
+    I = np.flatnonzero(d <= d.min() + band) if kind in ("MZ", "MI") else np.zeros(0, int)
+    d0 = float(d.mean())
+    sc = max(z, 1e-12)
+    # x = [p, T, S] with radii in scaled units about d0: Ro = d0 + sc·T, Ri = d0 + sc·S
+    x0 = np.r_[p, (d.max() - d0) / sc, (d.min() - d0) / sc]
+
+    def obj(x):
+        return {"MZ": x[k] - x[k + 1], "MC": x[k], "MI": -x[k + 1]}[kind]
+
+    def obj_jac(x):
+        g = np.zeros(k + 2)
+        if kind in ("MZ", "MC"):
+            g[k] = 1.0
+        if kind in ("MZ", "MI"):
+            g[k + 1] = -1.0
+        return g
+
+    def cons(x):
+        dd, _ = fun(x[:k])
+        e = (dd - d0) / sc
+        return np.r_[x[k] - e[O], e[I] - x[k + 1]]
+
+    def cons_jac(x):
+        _, J = fun(x[:k])
+        Jo = np.c_[-J[O] / sc, np.ones(len(O)), np.zeros(len(O))]
+        Ji = np.c_[J[I] / sc, np.zeros(len(I)), -np.ones(len(I))]
+        return np.vstack([Jo, Ji])
+
+    res = minimize(obj, x0, jac=obj_jac, method="SLSQP",
+                   constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+                   options={"ftol": 1e-16, "maxiter": 200})
+    return res.x[:k]
+
+
+def kkt_residual(d, J, kind, tol=None) -> float:
+    """First-order (Kuhn–Tucker) optimality measure of a minimax solution.
+
+    With the contact sets O (d_i at the maximum) and I (at the minimum), the solution is
+    stationary iff multipliers λ ≥ 0 exist with
+    MC: Σ_O λ_i ∇d_i = 0, Σ λ = 1;  MI: Σ_I μ_i ∇d_i = 0, Σ μ = 1;
+    MZ: Σ_O λ_i ∇d_i − Σ_I μ_i ∇d_i = 0, Σ λ = Σ μ = 1.
+    Returns the least residual norm (non-negative least squares, Jacobian columns scaled to unit
+    max), 0 for an exact stationary point. This holds also where the optimum is not a vertex
+    (fewer contacts than parameters), where the SLP approaches it only linearly.
+    """
+    from scipy.optimize import nnls
+
+    z = float(d.max() - d.min())
+    tol = (1e-10 + 1e-7 * z) if tol is None else tol
+    cs = np.abs(J).max(axis=0)
+    cs[cs == 0] = 1.0
+    G = J / cs
+    O = np.flatnonzero(d >= d.max() - tol) if kind in ("MZ", "MC") else np.zeros(0, int)
+    I = np.flatnonzero(d <= d.min() + tol) if kind in ("MZ", "MI") else np.zeros(0, int)
+    cols = [G[O].T, -G[I].T] if kind == "MZ" else ([G[O].T] if kind == "MC" else [G[I].T])
+    A = np.hstack(cols)
+    w = 1e3
+    rows = [A]
+    rhs = [np.zeros(J.shape[1])]
+    if kind == "MZ":
+        rows += [w * np.r_[np.ones(len(O)), np.zeros(len(I))][None, :], w * np.r_[np.zeros(len(O)), np.ones(len(I))][None, :]]
+        rhs += [[w], [w]]
+    else:
+        rows.append(w * np.ones((1, A.shape[1])))
+        rhs.append([w])
+    lam, _ = nnls(np.vstack(rows), np.concatenate([np.ravel(r) for r in rhs]))
+    return float(np.linalg.norm(A @ lam))
+
+
+def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 60, what: str = "points",
              max_travel=None, label: str | None = None) -> ZoneSolution:
     """Minimise the zone (MZ), the outer radius (MC) or maximise the inner radius (MI).
 
@@ -215,6 +298,7 @@ def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 200, what: str
     d, J = fun(p)
     f = _objective(d, kind)
     it = 0
+    stall = 0
     converged = False
     for it in range(1, max_iter + 1):
         delta, model, mo, mi = _lp_full(d, J, kind, trust)  # the LP at p names the active set
@@ -227,7 +311,12 @@ def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 200, what: str
         f_new = _objective(d_new, kind)
         rho = (f - f_new) / predicted
         if rho > 0.1:
+            # a non-vertex optimum (fewer contacts than parameters) is approached only linearly:
+            # stop once accepted steps no longer change the objective beyond rounding
+            stall = stall + 1 if (f - f_new) <= 64 * np.finfo(float).eps * max(1.0, float(np.abs(d).max())) else 0
             p, d, J, f = p_new, d_new, J_new, f_new
+            if stall >= 3:
+                break
             if max_travel is not None and np.any(np.abs(p - p0) > max_travel):
                 raise InputError(what, f"the {label or kind} reference is undefined for these points "
                                  "(they do not surround the feature: open arc or too few points)")
@@ -240,6 +329,16 @@ def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 200, what: str
             trust = np.maximum(trust * 0.25, trust_min)
             if np.all(trust <= trust_min * 1.0001):
                 break
+    if not converged or kkt_residual(d, J, kind) > 1e-9:
+        # "converged" can also mean the trust box shrank to rounding at a non-vertex point
+        try:
+            ps = _sqp_polish(fun, p, kind, d)
+            ds, Js = fun(ps)
+            if np.all(np.isfinite(ds)) and _objective(ds, kind) <= f:
+                p, d, J, f = ps, ds, Js, _objective(ds, kind)
+                _, _, mo, mi = _lp_full(d, J, kind, np.maximum(trust, np.asarray(trust0) * 1e-6))
+        except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - keep the SLP answer
+            pass
     tol_m = 1e-9
     outer = np.flatnonzero(mo > tol_m)
     inner = np.flatnonzero(mi > tol_m)
@@ -253,7 +352,7 @@ def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 200, what: str
                 polished = True
         except np.linalg.LinAlgError:  # pragma: no cover - singular active set, keep the SLP answer
             pass
-    d, _ = fun(p)
+    d, J = fun(p)
     return ZoneSolution(params=p, r_outer=float(d.max()), r_inner=float(d.min()),
                         contacts_outer=outer, contacts_inner=inner, iterations=it, polished=polished,
-                        converged=converged)
+                        converged=converged, kkt_residual=kkt_residual(d, J, kind))

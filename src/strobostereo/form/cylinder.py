@@ -32,9 +32,10 @@ class ReferenceCylinder:
     ``axis_point_mm`` is the point of the axis nearest the centroid of the points;
     ``axis_direction`` is a unit vector. For MZCY ``radius_mm`` is the mean of the two zone
     cylinders, so that CYLp = CYLv = CYLt / 2; for MCCY CYLp = 0, for MICY CYLv = 0.
-    ``certified`` (MZCY/MCCY/MICY): the final linearised LP at the solution admits no descent
-    direction (first-order Kuhn–Tucker conditions, the cylinder analogue of the alternation
-    criterion) and every contact lies on its zone boundary; ``None`` for LSCY.
+    ``certified`` (MZCY/MCCY/MICY): the first-order Kuhn–Tucker conditions hold at the solution
+    (:func:`strobostereo.form._zone.kkt_residual` ≤ 1e-6: a convex combination of the contact
+    gradients vanishes — the cylinder analogue of the alternation criterion) and every LP contact
+    lies on its zone boundary; ``None`` for LSCY.
     """
 
     reference: str
@@ -228,7 +229,7 @@ def reference_cylinder(xyz, reference: str = "MZCY", what: str = "points", _star
         r = {"MZCY": 0.5 * (d.max() + d.min()), "MCCY": d.max(), "MICY": d.min()}[reference]
         tol = 1e-12 * max(1.0, float(d.max()))
         on_boundary = not (np.any(d.max() - d[outer] > tol) or np.any(d[inner] - d.min() > tol))
-        certified = bool(sol.converged and on_boundary and (outer.size + inner.size) > 0)
+        certified = bool(on_boundary and sol.kkt_residual <= 1e-6)
     P, D = _to_world(o, Q, a)
     dev = (d - r) * 1e3
     return ReferenceCylinder(

@@ -164,3 +164,38 @@ def test_accepts_a_point_cloud():
 
     xyz, *_ = make_cylinder(n_sec=3, n_pt=30)
     assert reference_cylinder(PointCloud(xyz), "LSCY").CYLt_um == pytest.approx(5.0, abs=1e-6)
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=8, deadline=None)
+@given(n_sec=st.integers(2, 8), n_pt=st.integers(8, 90), half=st.floats(1.0, 30.0),
+       k=st.integers(2, 5), seed=st.integers(0, 2**31 - 1))
+def test_minimax_cylinder_properties(n_sec, n_pt, half, k, seed):
+    from strobostereo.form.cylinder import _dist_jac, _frame
+
+    rng = np.random.default_rng(seed)
+    xyz, *_ = make_cylinder(n_sec=n_sec, n_pt=n_pt, half=half, d=tuple(rng.standard_normal(3)),
+                            A=float(rng.uniform(0, 0.01)), k=k)
+    xyz = xyz + float(rng.uniform(1e-5, 1e-3)) * rng.standard_normal(xyz.shape)
+    o, Q, p, _ = _frame(xyz, "t")
+    fun = _dist_jac(p)
+    zone = {}
+    for ref in ("LSCY", "MZCY", "MCCY", "MICY"):
+        rc = reference_cylinder(xyz, ref)
+        zone[ref] = rc.CYLt_um
+        if ref == "LSCY":
+            continue
+        assert rc.certified, ref
+        D = Q @ rc.axis_direction
+        D = D / D[2]
+        P = Q @ (rc.axis_point_mm - o)
+        P = P - P[2] * D
+        a = np.array([P[0], P[1], D[0], D[1]])
+        f = {"MZCY": lambda d: d.max() - d.min(), "MCCY": lambda d: d.max(), "MICY": lambda d: -d.min()}[ref]
+        f0 = f(fun(a)[0])
+        for step in (1e-4, 1e-6):
+            pert = a + step * rng.standard_normal((30, 4)) * [1, 1, 1 / half, 1 / half]
+            assert all(f(fun(x)[0]) >= f0 - 1e-12 for x in pert), ref
+    assert zone["MZCY"] <= min(zone.values()) + 1e-9
