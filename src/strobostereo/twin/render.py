@@ -136,13 +136,13 @@ def render_frame(rig: Rig, scene: Scene, angle_deg: float = 0.0, rpm: float = 90
         pidx = (trigger_index if pose is None else pose) % len(poses)
         geo = scene.board_geo(poses[pidx])
         scene.check_in_view(rig, poses[pidx])
-        coef, texp = scene.texture()
+        coef, texp = scene.texture(rig)
         texp = texp.copy()
         texp[1] = BOARD_EDGE_PX * pix  # soft printed edge, band-limited for 3×3 sampling
     else:
         scene.check_in_view(rig)
         geo = scene.geo
-        coef, texp = scene.texture()
+        coef, texp = scene.texture(rig)
         pidx = None
 
     counts = rig.spec.encoder.counts_per_rev
@@ -180,6 +180,10 @@ def render_frame(rig: Rig, scene: Scene, angle_deg: float = 0.0, rpm: float = 90
         if scene.kind == 1:
             a = np.degrees(a) % 360.0
         spec = cam.spec
+        if spec.psf_sigma_px > 0:
+            from scipy import ndimage
+
+            rad = ndimage.gaussian_filter(rad, spec.psf_sigma_px, mode="nearest")  # lens PSF on the irradiance
         white_e = spec.white_level * spec.full_well_e
         e_mean = rad * white_e * energy + AMBIENT_REL * white_e * spec.exposure_us / 2000.0
         dn_max = 2 ** spec.bit_depth - 1
@@ -204,6 +208,7 @@ def render_frame(rig: Rig, scene: Scene, angle_deg: float = 0.0, rpm: float = 90
         "trigger_jitter_us": jitter_s * 1e6,
         "rpm": rpm, "pulse_us": pulse_us, "lighting": lighting, "supersample": S, "time_samples": int(samples.shape[0]),
         "motion_blur_px": blur_px, "pulse_energy_rel": energy, "pixel_format": pixel_format,
+        "speckle_mm": scene.speckle_mm(rig),
         "surface_coordinates": "(theta_deg, z_mm) in the part frame" if scene.rotating else "(u_mm, v_mm) on the plate",
         **scene.truth,
     }

@@ -47,6 +47,7 @@ class CameraSpec(_Strict):
     read_noise_e: float = Field(default=7.0, ge=0)
     white_level: float = Field(default=0.6, gt=0, le=1.0)
     exposure_us: float = Field(default=2000.0, gt=0)
+    psf_sigma_px: float = Field(default=0.0, ge=0, le=5, description="Gaussian lens PSF (defocus/diffraction), shift-invariant")
     distortion: list[float] = Field(default_factory=lambda: [0.0] * 5)
     principal_offset_px: list[float] = Field(default_factory=lambda: [0.0, 0.0])
     rotation_deg: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -85,6 +86,7 @@ class CameraOverride(_Strict):
     read_noise_e: float | None = Field(default=None, ge=0)
     white_level: float | None = Field(default=None, gt=0, le=1.0)
     exposure_us: float | None = Field(default=None, gt=0)
+    psf_sigma_px: float | None = Field(default=None, ge=0, le=5)
     distortion: list[float] | None = None
     principal_offset_px: list[float] | None = None
     rotation_deg: list[float] | None = None
@@ -238,6 +240,8 @@ class Rig:
                     cam[dim] = max(8, int(round(cam[dim] * factor)))
             if cam.get("pixel_um") is not None:
                 cam["pixel_um"] = cam["pixel_um"] / factor
+            if cam.get("psf_sigma_px") is not None:
+                cam["psf_sigma_px"] = cam["psf_sigma_px"] * factor
             if cam.get("principal_offset_px") is not None:
                 cam["principal_offset_px"] = [v * factor for v in cam["principal_offset_px"]]
         d["name"] = f"{self.name}@{factor:g}"

@@ -35,7 +35,7 @@ class _P(BaseModel):
 
 class _Surface(_P):
     material: str = "speckle"
-    speckle_mm: float = Field(default=0.08, gt=0, description="mean speckle (or particle) diameter")
+    speckle_mm: float | None = Field(default=None, gt=0, description="mean speckle (or particle) diameter; default 4 px of the rig")
     feed_mm: float = Field(default=0.1, gt=0, description="tool-mark feed for material 'machined'")
     film_um: float = Field(default=20.0, ge=0, le=500, description="fluorescent film thickness")
     texture_seed: int = Field(default=0, ge=0)
@@ -235,33 +235,45 @@ class Scene:
     _texcache: Any = field(default=None, repr=False)
 
     # -- texture ------------------------------------------------------------------------------
-    def texture(self):
-        """(coefficients, texp) for the kernels; generated once per scene (deterministic)."""
-        if self._texcache is None:
-            p = self.params
-            if self.name == "board":
-                coef = np.zeros((1, 1))
-                texp = np.array([p["square_mm"], 0.0, p["pattern"][0] + 1, p["pattern"][1] + 1, p["square_mm"]], float)
-                self._texcache = (coef, texp)  # edge width set per rig in render
-                return self._texcache
-            if self.kind == 1:
-                ea = 2 * math.pi * self.geo[12]
-                eb = 2 * self.geo[13] + 2.0
-                a0, b0 = 0.0, -self.geo[13] - 1.0
-                periodic = True
-            else:
-                ea = 2 * self.geo[19] + 2.0
-                eb = 2 * self.geo[20] + 2.0
-                a0, b0 = -self.geo[19] - 1.0, -self.geo[20] - 1.0
-                periodic = False
-            if self.material == "machined":
-                coef, da, db = _tex.toolmarks(ea, eb, p["feed_mm"], p["texture_seed"], periodic)
-            elif self.material == "polished":
-                coef, da, db = np.zeros((8, 8)), 1.0, 1.0
-            else:
-                coef, da, db = _tex.speckle(ea, eb, p["speckle_mm"], p["texture_seed"], periodic)
-            self._texcache = (coef, np.array([a0, b0, da, db, 0.0], float))
-        return self._texcache
+    def speckle_mm(self, rig=None) -> float | None:
+        """Speckle diameter: the parameter, or 4 object pixels of ``rig`` (iDIC guide: 3–5 px)."""
+        sp = self.params.get("speckle_mm")
+        if sp is None and rig is not None:
+            sp = 4.0 * rig.object_pixel_mm()
+        return sp
+
+    def texture(self, rig=None):
+        """(coefficients, texp) for the kernels; generated once per scene and speckle size (deterministic)."""
+        key = self.speckle_mm(rig) if self.material not in ("machined", "polished", "board") else None
+        if self._texcache is None or self._texcache[0] != key:
+            self._texcache = (key, self._make_texture(key))
+        return self._texcache[1]
+
+    def _make_texture(self, speckle_mm):
+        p = self.params
+        if self.name == "board":
+            coef = np.zeros((1, 1), np.float32)
+            texp = np.array([p["square_mm"], 0.0, p["pattern"][0] + 1, p["pattern"][1] + 1, p["square_mm"]], float)
+            return coef, texp  # edge width set per rig in render
+        if self.kind == 1:
+            ea = 2 * math.pi * self.geo[12]
+            eb = 2 * self.geo[13] + 2.0
+            a0, b0 = 0.0, -self.geo[13] - 1.0
+            periodic = True
+        else:
+            ea = 2 * self.geo[19] + 2.0
+            eb = 2 * self.geo[20] + 2.0
+            a0, b0 = -self.geo[19] - 1.0, -self.geo[20] - 1.0
+            periodic = False
+        if self.material == "machined":
+            coef, da, db = _tex.toolmarks(ea, eb, p["feed_mm"], p["texture_seed"], periodic)
+        elif self.material == "polished":
+            coef, da, db = np.zeros((8, 8), np.float32), 1.0, 1.0
+        else:
+            if speckle_mm is None:
+                raise InputError("speckle_mm", "needs a rig to default to 4 px (pass speckle_mm or call texture(rig))")
+            coef, da, db = _tex.speckle(ea, eb, speckle_mm, p["texture_seed"], periodic)
+        return coef, np.array([a0, b0, da, db, 0.0], float)
 
     # -- board poses --------------------------------------------------------------------------
     def board_geo(self, pose: dict) -> np.ndarray:

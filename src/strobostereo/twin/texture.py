@@ -30,8 +30,8 @@ def _grid(extent_a: float, extent_b: float, step: float, periodic_a: bool):
 
 
 def _to_coef(img: np.ndarray, periodic_a: bool) -> np.ndarray:
-    c = ndimage.spline_filter1d(img, order=3, axis=1, mode="grid-wrap" if periodic_a else "mirror")
-    return np.ascontiguousarray(ndimage.spline_filter1d(c, order=3, axis=0, mode="mirror"))
+    c = ndimage.spline_filter1d(img, order=3, axis=1, mode="grid-wrap" if periodic_a else "mirror", output=np.float32)
+    return np.ascontiguousarray(ndimage.spline_filter1d(c, order=3, axis=0, mode="mirror", output=np.float32))
 
 
 def speckle(extent_a: float, extent_b: float, speckle_mm: float, seed: int, periodic_a: bool = False,
@@ -45,13 +45,13 @@ def speckle(extent_a: float, extent_b: float, speckle_mm: float, seed: int, peri
     step = speckle_mm / 6.0
     na, nb, da, db = _grid(extent_a, extent_b, step, periodic_a)
     rng = np.random.default_rng(seed)
-    g = rng.standard_normal((nb, na))
+    g = rng.standard_normal((nb, na), dtype=np.float32)  # float32: large rolls stay < 200 MB
     sig = 0.25 * speckle_mm
     modes = ("reflect", "wrap" if periodic_a else "reflect")
     g = ndimage.gaussian_filter(g, (sig / db, sig / da), mode=modes)
     g /= g.std()
     thr = np.quantile(g, 1.0 - coverage)
-    v = 0.5 + 0.5 * np.tanh((g - thr) / edge)
+    v = (0.5 + 0.5 * np.tanh((g - thr) / edge)).astype(np.float32)
     v = ndimage.gaussian_filter(v, (0.15 * speckle_mm / db, 0.15 * speckle_mm / da), mode=modes)
     return _to_coef(v, periodic_a), da, db
 
@@ -62,11 +62,11 @@ def toolmarks(extent_a: float, extent_b: float, feed_mm: float, seed: int, perio
     step = min(feed_mm / 8.0, 0.02)
     na, nb, da, db = _grid(extent_a, extent_b, step, periodic_a)
     rng = np.random.default_rng(seed)
-    g = rng.standard_normal((nb, na))
+    g = rng.standard_normal((nb, na), dtype=np.float32)
     modes = ("reflect", "wrap" if periodic_a else "reflect")
     g = ndimage.gaussian_filter(g, (0.25 * feed_mm / db, 1.5 / da), mode=modes)
     g /= g.std()
     b = np.arange(nb) * db
     feed = np.cos(2 * np.pi * b / feed_mm)[:, None]
-    v = np.clip(0.5 + 0.22 * g + 0.18 * feed, 0.0, 1.0)
+    v = np.clip(0.5 + 0.22 * g + 0.18 * feed, 0.0, 1.0).astype(np.float32)
     return _to_coef(v, periodic_a), da, db

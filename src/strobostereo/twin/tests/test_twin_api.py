@@ -259,3 +259,77 @@ def test_gauge_pin_form_truth():
     # taper is a cylindricity error: 1 µm/mm over 30 mm → 30 µm in radius
     sc = make_scene("gauge-pin", harmonics=[], taper_um_per_mm=1.0, barrel_um=0.0, defects=[])
     assert sc.truth["cylindricity_LSCY_um"] == pytest.approx(30.0, abs=1e-3)
+
+
+def _world_points(fr, rig, side="left"):
+    from strobostereo.twin.checks import camera_vector
+
+    cam = getattr(rig, side)
+    dep = getattr(fr, f"depth_{side}_mm")
+    vv, uu = np.nonzero(getattr(fr, f"visible_{side}"))
+    xy = undistort_grid(uu.astype(float), vv.astype(float), camera_vector(cam.model))
+    z = dep[vv, uu]
+    Xc = np.column_stack([xy * z[:, None], z])
+    return Xc @ cam.R_wc + cam.C_mm, vv, uu  # camera → world
+
+
+def test_disc_heights_in_the_depth_truth():
+    rig = load_rig("default", scale=0.25)
+    sc = make_scene("discs", speckle_mm=0.3)
+    fr = render_frame(rig, sc, noise=False)
+    for side in ("left", "right"):
+        X, vv, uu = _world_points(fr, rig, side)
+        g = sc.geo
+        rel = X - g[0:3]
+        u, v, hgt = rel @ g[3:6], rel @ g[6:9], rel @ g[9:12]
+        for pad in sc.truth["pads"]:
+            cu, cv = pad["center_uv_mm"]
+            r = np.hypot(u - cu, v - cv)
+            top = r < 0.45 * pad["size_mm"]
+            assert top.sum() > 20
+            assert np.allclose(hgt[top], pad["height_mm"], atol=1e-9)
+        off = np.ones(len(u), bool)
+        for pad in sc.truth["pads"]:
+            off &= np.hypot(u - pad["center_uv_mm"][0], v - pad["center_uv_mm"][1]) > 0.55 * pad["size_mm"]
+        assert np.abs(hgt[off]).max() < 1e-9
+
+
+def test_end_mill_groove_depth_and_length_in_the_depth_truth():
+    from strobostereo.twin._kernels import radial_grid
+
+    rig = load_rig("default", scale=0.5)
+    sc = make_scene("end-mill", material="speckle", speckle_mm=0.15)
+    fr = render_frame(rig, sc, noise=False)
+    X, vv, uu = _world_points(fr, rig)
+    g = sc.geo
+    rel = X - g[0:3]
+    rho = np.hypot(rel @ g[6:9], rel @ g[9:12])
+    th = np.radians(fr.surface_left[vv, uu, 0])
+    z = fr.surface_left[vv, uu, 1]
+    assert np.allclose(z, rel @ g[3:6], atol=1e-9)
+    r = np.array([radial_grid(np.array([t]), np.array([zz]), g, sc.feats, sc.defects, sc.pat)[0, 0] for t, zz in zip(th, z)])
+    on = np.abs(rho - r) < 1e-7
+    assert on.mean() > 0.95  # the rest are groove walls, where r jumps
+    R0 = sc.truth["radius_mm"]
+    assert R0 - rho.min() == pytest.approx(sc.truth["groove_depth_D_mm"], abs=0.03)
+    # H: axial length of a groove at fixed θ, from the analytic profile r(0, z)
+    zs = np.linspace(-g[13], g[13], 200001)
+    prof = radial_grid(np.array([0.0]), zs, g, sc.feats, sc.defects, sc.pat)[:, 0]
+    ing = prof < R0 - 1e-12
+    edges = np.flatnonzero(np.diff(ing.astype(int)))
+    lengths = np.diff(zs[edges + 1])[::1]
+    H = sc.truth["groove_length_H_mm"]
+    assert np.any(np.abs(lengths - H) < 1e-3)
+    assert np.any(np.abs(lengths - (sc.truth["axial_pitch_mm"] - H)) < 1e-3)  # the land between grooves
+
+
+def test_curved_plate_sag():
+    rig = load_rig("default", scale=0.125)
+    kappa = 1 / 400.0
+    sc = make_scene("plate", speckle_mm=0.6, curvature_per_mm=kappa, tilt_deg=[0.0, 0.0, 0.0])
+    fr = render_frame(rig, sc, noise=False)
+    X, _, _ = _world_points(fr, rig)
+    rel = X - sc.geo[0:3]
+    u, hgt = rel @ sc.geo[3:6], rel @ sc.geo[9:12]
+    assert np.allclose(hgt, -0.5 * kappa * u ** 2, atol=1e-8)
+    assert sc.truth["flatness_um"] == pytest.approx(1e3 * 0.5 * kappa * 16.0 ** 2)
