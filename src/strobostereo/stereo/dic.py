@@ -216,7 +216,15 @@ def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, 
     p = np.empty(_NP)
     for k in range(_NP):
         p[k] = p_in[k]
-    g = np.empty(N)
+    # reference-only sums used by the one-pass update
+    SJ = np.zeros(_NP)
+    Jf = np.zeros(_NP)
+    for k in range(N):
+        for a in range(_NP):
+            SJ[a] += J[k, a]
+            Jf[a] += J[k, a] * f[k]
+    Jg = np.empty(_NP)
+    sfg = 0.0
     bvec = np.empty(_NP)
     dp = np.zeros(_NP)
     it = 0
@@ -232,33 +240,33 @@ def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, 
         a22 = 1.0 + p[5]
         if not _inside(bad, x0 + p[0], y0 + p[3], a11, a12, a21, a22, M, W_img, H_img):
             return
-        gm = 0.0
+        # one pass over the subset: Σg, Σg², Σf·g and Σ J·g; with f zero-mean,
+        # Σ J(f − r(g − ḡ)) = Jf − r(Jg − ḡ·ΣJ), Σ(g − ḡ)² = Σg² − N ḡ², Σ f(g − ḡ) = Σ f·g
+        sg = 0.0
+        sgg = 0.0
+        sfg = 0.0
+        for a in range(_NP):
+            Jg[a] = 0.0
         idx = 0
         for j in range(-M, M + 1):
+            xr = x0 + p[0] + a12 * j
+            yr = y0 + p[3] + a22 * j
             for i in range(-M, M + 1):
-                xw = x0 + p[0] + a11 * i + a12 * j
-                yw = y0 + p[3] + a21 * i + a22 * j
-                v = _bs_eval(coef, xw, yw)
-                g[idx] = v
-                gm += v
+                v = _bs_eval(coef, xr + a11 * i, yr + a21 * i)
+                sg += v
+                sgg += v * v
+                sfg += f[idx] * v
+                for a in range(_NP):
+                    Jg[a] += J[idx, a] * v
                 idx += 1
-        gm /= N
-        dg2 = 0.0
-        for k in range(N):
-            g[k] -= gm
-            dg2 += g[k] * g[k]
-        if dg2 <= 1e-12:
+        gm = sg / N
+        dg2 = sgg - N * gm * gm
+        if dg2 <= 1e-12 * max(sgg, 1e-300) or dg2 <= 0.0:
             return
         dg = math.sqrt(dg2)
         ratio = df / dg
         for a in range(_NP):
-            bvec[a] = 0.0
-        for k in range(N):
-            e = f[k] - ratio * g[k]
-            for a in range(_NP):
-                bvec[a] += J[k, a] * e
-        for a in range(_NP):
-            bvec[a] = -bvec[a]
+            bvec[a] = -(Jf[a] - ratio * (Jg[a] - gm * SJ[a]))
         _chol_solve(L, bvec, dp)
         # W(p) ← W(p) ∘ W(dp)⁻¹ (3×3 affine matrices)
         b11 = 1.0 + dp[1]
@@ -295,15 +303,11 @@ def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, 
             return  # diverged: moved further than half a subset from its seed
     if not converged:
         return
-    # criterion and residual from the last samples (warp differs from the converged one by < tol)
-    ratio = df / dg
-    c_znssd = 0.0
-    ssr = 0.0
-    for k in range(N):
-        t = f[k] / df - g[k] / dg
-        c_znssd += t * t
-        e = f[k] - ratio * g[k]
-        ssr += e * e
+    # criterion and residual from the last samples (warp differs from the converged one by < tol):
+    # ZNCC = Σf(g − ḡ)/(Δf Δg), C_ZNSSD = 2(1 − ZNCC), Σ(f − r(g − ḡ))² = 2Δf²(1 − ZNCC)
+    zncc = sfg / (df * dg)
+    c_znssd = 2.0 * (1.0 - zncc)
+    ssr = max(2.0 * df2 * (1.0 - zncc), 0.0)
     # (H⁻¹)₀₀ from the Cholesky factor: solve H x = e₀
     e0 = np.zeros(_NP)
     e0[0] = 1.0
