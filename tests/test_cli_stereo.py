@@ -106,3 +106,18 @@ def test_reconstruct_calibration_for_other_size_exit_2(calibrated, tmp_path, cap
     err = capsys.readouterr().err
     assert "calibration is for 300×240" in err
     assert not (tmp_path / "c.ply").exists()
+
+
+def test_reconstruct_warns_when_calibration_does_not_rectify(shared_data, tmp_path, capsys):
+    """DICe's static pair with its VIC-3D calibration as parsed leaves a row offset: say so, loudly."""
+    from strobostereo.stereo.vic3d import read_vic3d_calibration
+
+    d = shared_data("dice_static_speckle")
+    read_vic3d_calibration(d / "cal.xml").save(tmp_path / "calib.json")
+    rc = main(["reconstruct", str(d / "img_0000_0.tif"), str(d / "img_0000_1.tif"), "--calib",
+               str(tmp_path / "calib.json"), "-o", str(tmp_path / "c.ply"), "--mode", "fast", "--json"])
+    assert rc == 0
+    cap = capsys.readouterr()
+    js = json.loads(cap.out)
+    assert js["calibration_fits_images"] is False and abs(js["row_offset_px"]) > 1
+    assert "does not fit these images" in cap.err

@@ -12,7 +12,7 @@ from typing import Optional
 import numpy as np
 import typer
 
-from strobostereo.cli.app import app, console, progress
+from strobostereo.cli.app import app, console, err_console, progress
 from strobostereo.core.errors import InputError
 
 _MODE_HELP = "fast (SGBM) | precise (stereo-DIC) | quality (PatchMatch)"
@@ -164,7 +164,12 @@ def reconstruct_cmd(
         "median_sigma_mm": float(np.nanmedian(cloud.sigma_mm)) if cloud.sigma_mm is not None
         and np.isfinite(cloud.sigma_mm).any() else None,
         "min_disparity_px": rec.meta["min_disparity"], "max_disparity_px": rec.meta["max_disparity"],
+        "row_offset_px": rec.meta.get("row_offset_px"),
+        "calibration_fits_images": rec.meta.get("calibration_fits_images"),
     }
+    if rec.meta.get("calibration_fits_images") is False:
+        err_console.print(f"[yellow]warning:[/] the rectified views are offset by {rec.meta['row_offset_px']:.1f} px "
+                          "across the epipolar lines: the calibration does not fit these images", highlight=False)
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
     else:
