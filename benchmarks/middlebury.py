@@ -8,10 +8,10 @@ Rows per scene, all measured side by side in one run on the same images:
   input, MODE_SGBM, blockSize 5, P1 = 8·3·5², P2 = 32·3·5², disp12MaxDiff 1, uniquenessRatio 10,
   speckleWindowSize 100, speckleRange 2, preFilterCap 63, minDisparity 0, numDisparities = range
   rounded up to 16. Negative (invalid) output → NaN.
-* ``fast`` / ``quality`` — ours through the one core, ``strobostereo.stereo.match(mode=...)``.
-  The core converts colour to grey before matching.
-* ``quality colour`` — ``patchmatch.match_patchmatch`` called directly on the colour pair (PMS
-  uses colour; the core passes grey).
+* ``fast`` / ``quality`` — ours through the one core, ``strobostereo.stereo.match(mode=...)``,
+  on the colour pair (the core passes colour on to PatchMatch).
+* ``quality direct`` (``--methods ...,quality-direct``) — ``patchmatch.match_patchmatch`` called
+  directly on the colour pair, to check that the core adds nothing.
 
 Measures: Middlebury v2 bad-t % (strict ``>``, invalid counted as bad) over nonocc / all (/ disc
 on v2 scenes), and the MiddEval3 average error (px, invalid filled with the background first).
@@ -70,12 +70,14 @@ def pm_colour(sc):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", default=",".join(mb.list_scenes()), help="comma-separated scene names")
-    ap.add_argument("--methods", default="sgbm,fast,quality,quality-colour")
+    ap.add_argument("--methods", default="sgbm,fast,quality",
+                    help="comma-separated: sgbm, fast, quality, quality-direct")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
     root = data_root()
     methods = {"sgbm": ("SGBM (peer)", sgbm), "fast": ("fast (core)", core("fast")),
-               "quality": ("quality (core, grey)", core("quality")), "quality-colour": ("quality colour", pm_colour)}
+               "quality": ("quality (core)", core("quality")),
+               "quality-direct": ("quality direct", pm_colour)}
     chosen = [m for m in args.methods.split(",") if m]
     for m in chosen:
         if m not in methods:
