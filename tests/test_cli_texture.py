@@ -110,3 +110,17 @@ def test_x3p_profile_file(tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["settings"]["kind"] == "profile"
     assert doc["parameters"]["Rq"]["value"] == pytest.approx(1 / np.sqrt(2), rel=1e-3)
+
+
+def test_profile_sections_and_robust(shared_data, capsys):
+    f = shared_data("metrology/analytic_profiles") / "multisine_lc0p8.csv"
+    assert main(["texture", str(f), "--lc-mm", "0.8", "--json", "--sections"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    rz = doc["sections"]["Rz"]
+    assert rz["unit"] == "um" and len(rz["values"]) == 5
+    assert np.mean(rz["values"]) == pytest.approx(doc["parameters"]["Rz"]["value"], rel=1e-12)
+    assert main(["texture", str(f), "--lc-mm", "0.8", "--sections"]) == 0
+    assert "per section" in capsys.readouterr().out
+    g = shared_data("metrology/analytic_profiles") / "groove_A1_tilted.csv"
+    assert main(["texture", str(g), "--lc-mm", "0.25", "--robust", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["settings"]["robust"] is True

@@ -40,7 +40,7 @@ def _num(v):
     return v if math.isfinite(v) else None
 
 
-def _profile_params(prof, lc_mm, ls_mm, end, robust, groove):
+def _profile_params(prof, lc_mm, ls_mm, end, robust, groove, sections=False):
     from strobostereo.texture.filters import select_cutoff
     from strobostereo.texture.profile import UNITS, profile_parameters
     from strobostereo.texture.step import groove_depth
@@ -54,8 +54,12 @@ def _profile_params(prof, lc_mm, ls_mm, end, robust, groove):
         p.advance(task)
         settings["lc_mm"] = lc_mm
         settings["ls_mm"] = ls_mm
-        vals = profile_parameters(prof.z_um, prof.dx_mm, lc_mm, ls_mm=ls_mm, end=end.value, robust=robust)
+        vals = profile_parameters(prof.z_um, prof.dx_mm, lc_mm, ls_mm=ls_mm, end=end.value, robust=robust,
+                                  per_section=True)
         p.advance(task)
+    secs = vals.pop("sections")
+    if sections:
+        settings["sections"] = {k: {"values": v, "unit": UNITS[k]} for k, v in secs.items()}
     out = {k: (v, UNITS[k]) for k, v in vals.items()}
     if groove != Groove.none:
         g = groove_depth(prof, kind=groove.value)
@@ -108,6 +112,8 @@ def texture(
     robust: bool = typer.Option(False, "--robust", help="Robust Gaussian regression filter (ISO 16610-31)."),
     level: Level = typer.Option(Level.plane, "--level", help="Reference surface for maps: LS plane or mean."),
     groove: Groove = typer.Option(Groove.none, "--groove", help="Also report ISO 5436-1 groove depth/width (maps: on the mean row profile)."),
+    sections: bool = typer.Option(False, "--sections", help="Also report per-section (sampling length) Ra, Rq, Rp, Rv, Rz "
+                                  "and W/P counterparts (profiles)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON to stdout only."),
 ) -> None:
     """Print every texture parameter with its unit (ISO 21920-2 for profiles, ISO 25178-2 for maps)."""
@@ -121,21 +127,24 @@ def texture(
     if suffix == ".csv":
         from strobostereo.io.profiles import read_profile_csv
 
-        params, settings = _profile_params(read_profile_csv(file), lc_mm, ls_mm, end, robust, groove)
+        params, settings = _profile_params(read_profile_csv(file), lc_mm, ls_mm, end, robust, groove, sections)
     elif suffix == ".x3p":
         import x3pio
 
         from strobostereo.io.x3p import _open, read_x3p, read_x3p_profile
 
         if _open(file).feature_type == x3pio.FeatureType.PROFILE:
-            params, settings = _profile_params(read_x3p_profile(file), lc_mm, ls_mm, end, robust, groove)
+            params, settings = _profile_params(read_x3p_profile(file), lc_mm, ls_mm, end, robust, groove, sections)
         else:
             params, settings = _areal_params(read_x3p(file), lc_mm, level, groove)
     else:
         raise InputError(str(file), f"unknown file type {suffix!r}; expected .csv (profile) or .x3p")
+    secs = settings.pop("sections", None)
     if as_json:
         doc = {"file": str(file), "settings": settings,
                "parameters": {k: {"value": _num(v), "unit": u} for k, (v, u) in params.items()}}
+        if secs is not None:
+            doc["sections"] = {k: {"values": [_num(x) for x in d["values"]], "unit": d["unit"]} for k, d in secs.items()}
         typer.echo(json.dumps(doc, indent=2, allow_nan=False))
         return
     tab = Table(title=f"{file.name}: {settings['kind']} texture parameters")
@@ -145,4 +154,14 @@ def texture(
     for k, (v, u) in params.items():
         tab.add_row(k, "NaN" if not math.isfinite(v) else f"{v:.6g}", "µm" if u == "um" else u)
     console.print(tab)
+    if secs is not None:
+        st = Table(title="per section (sampling length λc)")
+        st.add_column("parameter")
+        n = max(len(d["values"]) for d in secs.values())
+        for i in range(n):
+            st.add_column(f"#{i + 1}", justify="right")
+        st.add_column("unit")
+        for k, d in secs.items():
+            st.add_row(k, *[f"{x:.6g}" for x in d["values"]], "µm" if d["unit"] == "um" else d["unit"])
+        console.print(st)
     console.print(", ".join(f"{k}={v}" for k, v in settings.items()), highlight=False)
