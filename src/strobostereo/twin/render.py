@@ -33,6 +33,7 @@ MATERIAL_TABLE = {
     "polished": (0.03, 0.03, 0.90, 0.01, 0.0, 0.05, 2.0),    # mirror-like: narrow strong lobe
     "fluorescent": (0.03, 0.12, 0.80, 0.01, 0.8, 0.05, 0.0),  # polished substrate under a particle film
     "board": (0.05, 0.90, 0.02, 0.30, 0.0, 0.3, 1.0),        # printed target (texture = checker)
+    "charuco": (0.05, 0.90, 0.02, 0.30, 0.0, 0.3, 0.0),      # printed ChArUco (texture = raster)
 }
 AMBIENT_REL = 0.002  # stray room light per 2 ms of exposure, relative to the white level
 BOARD_EDGE_PX = 2.0  # tanh edge width of the printed squares (print + lens blur, ~Airy radius at f/8), object px
@@ -138,7 +139,8 @@ def render_frame(rig: Rig, scene: Scene, angle_deg: float = 0.0, rpm: float = 90
         scene.check_in_view(rig, poses[pidx])
         coef, texp = scene.texture(rig)
         texp = texp.copy()
-        texp[1] = BOARD_EDGE_PX * pix  # soft printed edge, band-limited for 3×3 sampling
+        if scene.material == "board":
+            texp[1] = BOARD_EDGE_PX * pix  # soft printed edge, band-limited for 3×3 sampling
     else:
         scene.check_in_view(rig)
         geo = scene.geo

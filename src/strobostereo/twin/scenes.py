@@ -189,8 +189,11 @@ class BoardPose(_P):
 
 
 class BoardParams(_P):
-    pattern: list[int] = Field(default_factory=lambda: [11, 8], description="inner corners [cols, rows]")
+    target: Literal["chessboard", "charuco"] = "chessboard"
+    pattern: list[int] = Field(default_factory=lambda: [11, 8], description="inner corners [cols, rows] (ChArUco: squares − 1)")
     square_mm: float = Field(default=1.5, gt=0)
+    marker_ratio: float = Field(default=0.75, gt=0.2, lt=0.95, description="ChArUco marker side / square side")
+    aruco_dict: str = Field(default="DICT_4X4_250", description="cv2.aruco predefined dictionary name")
     poses: list[BoardPose] | None = None
     n_poses: int = Field(default=12, ge=1, le=500)
     tilt_max_deg: float = Field(default=35.0, ge=0, lt=70)
@@ -242,15 +245,29 @@ class Scene:
             sp = 4.0 * rig.object_pixel_mm()
         return sp
 
+    def charuco_board(self):
+        """The OpenCV ``CharucoBoard`` this scene prints (board frame: origin at its top-left corner)."""
+        import cv2
+
+        p = self.params
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, p["aruco_dict"]))
+        cols, rows = p["pattern"]
+        return cv2.aruco.CharucoBoard((cols + 1, rows + 1), p["square_mm"], p["marker_ratio"] * p["square_mm"], d)
+
     def texture(self, rig=None):
         """(coefficients, texp) for the kernels; generated once per scene and speckle size (deterministic)."""
-        key = self.speckle_mm(rig) if self.material not in ("machined", "polished", "board") else None
+        if self.material == "charuco":
+            key = rig.object_pixel_mm() if rig is not None else None
+        else:
+            key = self.speckle_mm(rig) if self.material not in ("machined", "polished", "board") else None
         if self._texcache is None or self._texcache[0] != key:
             self._texcache = (key, self._make_texture(key))
         return self._texcache[1]
 
     def _make_texture(self, speckle_mm):
         p = self.params
+        if self.material == "charuco":
+            return self._charuco_texture(speckle_mm)
         if self.name == "board":
             coef = np.zeros((1, 1), np.float32)
             texp = np.array([p["square_mm"], 0.0, p["pattern"][0] + 1, p["pattern"][1] + 1, p["square_mm"]], float)
@@ -275,6 +292,30 @@ class Scene:
             coef, da, db = _tex.speckle(ea, eb, speckle_mm, p["texture_seed"], periodic)
         return coef, np.array([a0, b0, da, db, 0.0], float)
 
+    def _charuco_texture(self, pix_mm):
+        """Printed ChArUco raster (cv2.aruco.generateImage) with a one-square white border, blurred to
+        the same band-limited edge as the chessboard (``render.BOARD_EDGE_PX`` object pixels)."""
+        from scipy import ndimage
+
+        from strobostereo.twin.render import BOARD_EDGE_PX
+
+        if pix_mm is None:
+            raise InputError("scene 'board'", "a ChArUco texture needs the rig (texture(rig))")
+        p = self.params
+        sq = p["square_mm"]
+        cols, rows = p["pattern"]
+        n = 48  # raster px per square: marker bits are ≥ 6 raster px
+        board = self.charuco_board()
+        img = board.generateImage(((cols + 1) * n, (rows + 1) * n), marginSize=0, borderBits=1).astype(np.float32) / 255.0
+        img = np.pad(img, n, constant_values=1.0)
+        step = sq / n
+        # tanh edge of width w ≈ Gaussian of σ ≈ 0.9 w (same 10–90 % rise)
+        img = ndimage.gaussian_filter(img, 0.9 * BOARD_EDGE_PX * pix_mm / step, mode="nearest")
+        coef = _tex._to_coef(img, False)
+        # plane coordinates: origin at the first inner corner, i.e. (sq, sq) from the board's corner;
+        # raster pixel k covers [k, k+1)·step, so its sample sits at its centre
+        return coef, np.array([-2 * sq + step / 2, -2 * sq + step / 2, step, step, 0.0], float)
+
     # -- board poses --------------------------------------------------------------------------
     def board_geo(self, pose: dict) -> np.ndarray:
         R = _rot_xyz(pose["rot_deg"])
@@ -295,9 +336,9 @@ class Scene:
         sq = self.params["square_mm"]
         cols, rows = self.params["pattern"]
         g = self.board_geo(pose)
-        if outer:
-            us = np.array([-2 * sq, cols * sq, cols * sq, -2 * sq])
-            vs = np.array([-2 * sq, -2 * sq, rows * sq, rows * sq])
+        if outer:  # the white border is one square wide
+            us = np.array([-2 * sq, (cols + 1) * sq, (cols + 1) * sq, -2 * sq])
+            vs = np.array([-2 * sq, -2 * sq, (rows + 1) * sq, (rows + 1) * sq])
         else:
             vv, uu = np.mgrid[0:rows, 0:cols]
             us, vs = uu.ravel() * sq, vv.ravel() * sq
@@ -401,10 +442,23 @@ def _plate_frame(d):
 
 
 def _board(name, d) -> Scene:
+    import cv2
+
+    if d["target"] == "charuco":
+        if not hasattr(cv2.aruco, d["aruco_dict"]) or not d["aruco_dict"].startswith("DICT_"):
+            raise InputError("scene 'board': parameter 'aruco_dict'", f"unknown ArUco dictionary '{d['aruco_dict']}'")
+        need = ((d["pattern"][0] + 1) * (d["pattern"][1] + 1)) // 2
+        size = int(d["aruco_dict"].rsplit("_", 1)[-1]) if d["aruco_dict"].rsplit("_", 1)[-1].isdigit() else 1 << 30
+        if need > size:
+            raise InputError("scene 'board': parameter 'aruco_dict'", f"holds {size} markers but the board needs {need}")
     s = Scene(name=name, params=d, kind=0, geo=np.zeros(24), feats=np.zeros((0, 6)), defects=np.zeros((0, 7)),
-              pat=np.zeros(8), nmarch=1, material="board", rotating=False, truth={})
-    s.truth = {"pattern": d["pattern"], "square_mm": d["square_mm"],
-               "object_points_mm": "corner (i, j) at (i·square_mm, j·square_mm, 0), i along cols"}
+              pat=np.zeros(8), nmarch=1, material="board" if d["target"] == "chessboard" else "charuco", rotating=False, truth={})
+    s.truth = {"target": d["target"], "pattern": d["pattern"], "square_mm": d["square_mm"],
+               "object_points_mm": "inner corner (i, j) at (i·square_mm, j·square_mm, 0), i along cols"
+               + ("; OpenCV CharucoBoard corners are these + (square_mm, square_mm)" if d["target"] == "charuco" else "")}
+    if d["target"] == "charuco":
+        s.truth.update({"marker_mm": d["marker_ratio"] * d["square_mm"], "aruco_dict": d["aruco_dict"],
+                        "squares": [d["pattern"][0] + 1, d["pattern"][1] + 1]})
     return s
 
 

@@ -82,3 +82,26 @@ def test_glare_saturates_under_white_and_is_textured_under_uv():
     g = 4095 / 10500
     noise = np.sqrt(u.mean() * g + (7 * g) ** 2)  # shot + read noise in DN
     assert u.std() > 5 * noise
+
+
+def test_charuco_corners_land_on_their_truth_projection():
+    rig = load_rig("default", scale=0.5)  # marker bits ≈ 5 px
+    sc = make_scene("board", target="charuco", n_poses=2)
+    board = sc.charuco_board()
+    det = cv2.aruco.CharucoDetector(board)
+    sq = sc.params["square_mm"]
+    for i, pose in enumerate(sc.board_poses(rig)):
+        fr = render_frame(rig, sc, trigger_index=i, noise=False)
+        for side, cam in (("left", rig.left), ("right", rig.right)):
+            img = getattr(fr.pair, side)
+            cc, ids, _, _ = det.detectBoard((img.astype(np.float32) * (255 / 4095)).astype(np.uint8))
+            assert ids is not None and len(ids) >= 20
+            obj = np.asarray(board.getChessboardCorners())[ids.ravel()]
+            g = sc.board_geo(pose)
+            world = g[0:3] + (obj[:, :1] - sq) * g[3:6] + (obj[:, 1:2] - sq) * g[6:9]
+            truth = cam.project_world(world)
+            c = cv2.cornerSubPix(img.astype(np.float32), cc.astype(np.float32), (5, 5), (-1, -1),
+                                 (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-5))
+            err = c.reshape(-1, 2) - truth
+            assert np.sqrt((err ** 2).mean()) < 0.06
+            assert np.abs(err.mean(0)).max() < 0.02
