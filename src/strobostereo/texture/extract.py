@@ -36,8 +36,9 @@ def _sample(hmap: HeightMap, x_mm: np.ndarray, y_mm: np.ndarray, order: int) -> 
         idx = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
         fill = z[tuple(idx)]
     out = ndimage.map_coordinates(fill, coords, order=order, mode="nearest", prefilter=True)
-    # a sample is missing if any point of its interpolation support is missing
-    bad = ndimage.maximum_filter((~valid).astype(np.uint8), size=order + 1 if order > 1 else 2)
+    # a sample is missing if any point of its interpolation support is missing: the support of a
+    # spline of this order lies within ±(order//2 + 1) pixels of the nearest pixel (symmetric test)
+    bad = ndimage.maximum_filter((~valid).astype(np.uint8), size=2 * (order // 2 + 1) + 1)
     badv = ndimage.map_coordinates(bad.astype(float), coords, order=0, mode="nearest") > 0
     out[badv] = np.nan
     return out

@@ -102,3 +102,19 @@ def test_mean_profile_groove_on_a_map():
         z2 = z.copy()
         z2[:30, 10] = np.nan
         mean_profile(HeightMap(z2, dx, 0.002))
+
+
+def test_extract_marks_samples_whose_spline_support_touches_a_hole():
+    dx = 0.01
+    z = np.ones((20, 40))
+    z[10, 20] = np.nan
+    hm = HeightMap(z, dx, dx)
+    # along the row through the hole, sub-pixel positions on both sides of it
+    xs = np.arange(150, 251) * 0.001  # columns 15.0 … 25.0
+    p = extract_line(hm, (xs[0], 0.1), (xs[-1], 0.1), spacing_mm=0.001, allow_missing=True)
+    cols = xs / dx
+    missing = np.isnan(p.z_um)
+    # cubic support is floor(c)−1 … floor(c)+2: every sample with column 20 in that range is missing
+    need = (np.floor(cols) - 1 <= 20) & (20 <= np.floor(cols) + 2)
+    assert np.all(missing[need])
+    np.testing.assert_allclose(p.z_um[~missing], 1.0, atol=1e-12)
