@@ -146,9 +146,9 @@ def accuracy():
 
 
 def timed(fn, *a):
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     r = fn(*a)
-    return time.perf_counter() - t, r
+    return (time.perf_counter() - t, time.process_time() - c), r
 
 
 def main():
@@ -172,22 +172,32 @@ def main():
                 ("cv2 classic", plain_cv2, (lefts, rights, board.pattern_size, board.square_mm, "classic"))]
         if "DICe" not in name or args.sb_dice:
             runs.append(("cv2 SB", plain_cv2, (lefts, rights, board.pattern_size, board.square_mm, "sb")))
-        best = {k: (np.inf, None) for k, _, _ in runs}
+        wall = {k: [] for k, _, _ in runs}
+        cpu = {k: [] for k, _, _ in runs}
+        rms = {}
         for rep in range(args.repeats):
-            for key, fn, fa in runs:
+            order = runs if rep % 2 == 0 else runs[::-1]  # alternate the order: no position bias
+            for key, fn, fa in order:
                 if key == "cv2 SB" and "DICe" in name and rep > 0:
                     continue  # one SB run on DICe is enough (about a minute)
-                t, rms = timed(fn, *fa)
-                if t < best[key][0]:
-                    best[key] = (t, rms)
-        t0, r0 = best["ours"]
-        for key in [k for k in best if k != "ours"]:
-            t1, r1 = best[key]
-            rows.append((name, key, t0, t1, t0 / t1, r0, r1))
-    print(f"{'data':16s} {'peer':12s} {'ours s':>8s} {'peer s':>8s} {'ratio':>6s} {'ours RMS px':>12s} {'peer RMS px':>12s}")
+                (tw, tc), rms[key] = timed(fn, *fa)
+                wall[key].append(tw)
+                cpu[key].append(tc)
+        for key in [k for k in runs_keys(runs) if k != "ours"]:
+            w0, w1 = min(wall["ours"]), min(wall[key])
+            c0, c1 = min(cpu["ours"]), min(cpu[key])
+            rows.append((name, key, w0, w1, w0 / w1, c0, c1, c0 / c1, rms["ours"], rms[key]))
+    print(f"{'data':16s} {'peer':12s} {'ours s':>7s} {'peer s':>7s} {'ratio':>6s} {'ours cpu':>8s} {'peer cpu':>8s} "
+          f"{'ratio':>6s} {'ours RMS':>9s} {'peer RMS':>9s}")
     for r in rows:
-        print(f"{r[0]:16s} {r[1]:12s} {r[2]:8.3f} {r[3]:8.3f} {r[4]:6.2f} {r[5]:12.4f} {r[6]:12.4f}")
-    print(f"(best of {args.repeats} interleaved runs; OpenCV {cv2.__version__}; ratio = ours / peer, goal ≤ 1.2)")
+        print(f"{r[0]:16s} {r[1]:12s} {r[2]:7.3f} {r[3]:7.3f} {r[4]:6.2f} {r[5]:8.3f} {r[6]:8.3f} {r[7]:6.2f} "
+              f"{r[8]:9.4f} {r[9]:9.4f}")
+    print(f"(best of {args.repeats} interleaved runs in alternating order, wall and process CPU seconds; RMS in px; OpenCV {cv2.__version__}; "
+          "ratio = ours / peer, goal ≤ 1.2)")
+
+
+def runs_keys(runs):
+    return [k for k, _, _ in runs]
 
 
 if __name__ == "__main__":
