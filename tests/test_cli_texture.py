@@ -124,3 +124,13 @@ def test_profile_sections_and_robust(shared_data, capsys):
     g = shared_data("metrology/analytic_profiles") / "groove_A1_tilted.csv"
     assert main(["texture", str(g), "--lc-mm", "0.25", "--robust", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["settings"]["robust"] is True
+
+
+def test_c_um_option_and_evaluation_length(shared_data, capsys):
+    f = shared_data("metrology/analytic_profiles") / "multisine_lc0p8.csv"
+    assert main(["texture", str(f), "--lc-mm", "0.8", "--json"]) == 0
+    d0 = json.loads(capsys.readouterr().out)
+    assert d0["settings"]["evaluation_mm"] == pytest.approx(4.0) and d0["settings"]["n_sections"] == 5
+    assert main(["texture", str(f), "--lc-mm", "0.8", "--json", "--c-um", "1.0"]) == 0
+    d1 = json.loads(capsys.readouterr().out)
+    assert d1["parameters"]["Rmr"]["value"] < d0["parameters"]["Rmr"]["value"]  # fewer points above a higher c

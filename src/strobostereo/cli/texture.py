@@ -40,7 +40,7 @@ def _num(v):
     return v if math.isfinite(v) else None
 
 
-def _profile_params(prof, lc_mm, ls_mm, end, robust, groove, sections=False):
+def _profile_params(prof, lc_mm, ls_mm, end, robust, groove, sections=False, c_um=0.0):
     from strobostereo.texture.filters import select_cutoff
     from strobostereo.texture.profile import UNITS, profile_parameters
     from strobostereo.texture.step import groove_depth
@@ -55,7 +55,13 @@ def _profile_params(prof, lc_mm, ls_mm, end, robust, groove, sections=False):
         settings["lc_mm"] = lc_mm
         settings["ls_mm"] = ls_mm
         vals = profile_parameters(prof.z_um, prof.dx_mm, lc_mm, ls_mm=ls_mm, end=end.value, robust=robust,
-                                  per_section=True)
+                                  per_section=True, rmr_c_um=c_um)
+        from strobostereo.texture.filters import evaluation_window
+
+        win = evaluation_window(prof.z_um.size, prof.dx_mm, lc_mm, run_in=end.value != "periodic")
+        settings["evaluation_mm"] = (win.stop - win.start) * prof.dx_mm
+        settings["n_sections"] = int(round((win.stop - win.start) * prof.dx_mm / lc_mm))
+        settings["rmr_c_um"] = c_um
         p.advance(task)
     secs = vals.pop("sections")
     if sections:
@@ -68,12 +74,12 @@ def _profile_params(prof, lc_mm, ls_mm, end, robust, groove, sections=False):
     return out, settings
 
 
-def _areal_params(hmap, lc_mm, level, groove=None):
+def _areal_params(hmap, lc_mm, level, groove=None, c_um=0.0):
     from strobostereo.texture.areal import UNITS, areal_parameters
     from strobostereo.texture.filters import areal_gaussian
 
     settings = {"kind": "areal", "shape": list(hmap.shape), "dx_mm": hmap.dx_mm, "dy_mm": hmap.dy_mm,
-                "level": level.value, "lc_mm": lc_mm}
+                "level": level.value, "lc_mm": lc_mm, "smr_c_um": c_um}
     groups = [["Sa", "Sq", "Sp", "Sv", "Sz", "Ssk", "Sku"], ["Sdq", "Sdr"], ["Sal", "Str"], ["Std"],
               ["Smr", "Sdc", "Sk", "Spk", "Svk", "Smr1", "Smr2"]]
     vals: dict = {}
@@ -88,7 +94,7 @@ def _areal_params(hmap, lc_mm, level, groove=None):
             p.advance(t)
         task = p.add_task("areal parameters", total=len(groups))
         for g in groups:
-            vals.update(areal_parameters(hmap, names=g, level=level.value))
+            vals.update(areal_parameters(hmap, names=g, level=level.value, smr_c_um=c_um))
             p.advance(task)
     out = {k: (v, UNITS[k]) for k, v in vals.items()}
     if groove is not None and groove != Groove.none:
@@ -112,6 +118,7 @@ def texture(
     robust: bool = typer.Option(False, "--robust", help="Robust Gaussian regression filter (ISO 16610-31)."),
     level: Level = typer.Option(Level.plane, "--level", help="Reference surface for maps: LS plane or mean."),
     groove: Groove = typer.Option(Groove.none, "--groove", help="Also report ISO 5436-1 groove depth/width (maps: on the mean row profile)."),
+    c_um: float = typer.Option(0.0, "--c-um", help="Height c (µm above the mean line/plane) for Rmr(c) and Smr(c)."),
     sections: bool = typer.Option(False, "--sections", help="Also report per-section (sampling length) Ra, Rq, Rp, Rv, Rz "
                                   "and W/P counterparts (profiles)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON to stdout only."),
@@ -121,22 +128,24 @@ def texture(
         raise InputError("--lc-mm", f"must be a positive length in mm, got {lc_mm}")
     if ls_mm is not None and not (ls_mm > 0 and math.isfinite(ls_mm)):
         raise InputError("--ls-mm", f"must be a positive length in mm, got {ls_mm}")
+    if not math.isfinite(c_um):
+        raise InputError("--c-um", f"must be a finite height in µm, got {c_um}")
     suffix = file.suffix.lower()
     if not file.is_file():
         raise InputError(str(file), "file not found")
     if suffix == ".csv":
         from strobostereo.io.profiles import read_profile_csv
 
-        params, settings = _profile_params(read_profile_csv(file), lc_mm, ls_mm, end, robust, groove, sections)
+        params, settings = _profile_params(read_profile_csv(file), lc_mm, ls_mm, end, robust, groove, sections, c_um)
     elif suffix == ".x3p":
         import x3pio
 
         from strobostereo.io.x3p import _open, read_x3p, read_x3p_profile
 
         if _open(file).feature_type == x3pio.FeatureType.PROFILE:
-            params, settings = _profile_params(read_x3p_profile(file), lc_mm, ls_mm, end, robust, groove, sections)
+            params, settings = _profile_params(read_x3p_profile(file), lc_mm, ls_mm, end, robust, groove, sections, c_um)
         else:
-            params, settings = _areal_params(read_x3p(file), lc_mm, level, groove)
+            params, settings = _areal_params(read_x3p(file), lc_mm, level, groove, c_um)
     else:
         raise InputError(str(file), f"unknown file type {suffix!r}; expected .csv (profile) or .x3p")
     secs = settings.pop("sections", None)
