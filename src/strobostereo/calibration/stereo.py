@@ -100,13 +100,14 @@ def pair_images(folder: str | os.PathLike, left: str | None = None, right: str |
 
 
 def _glob_images(folder: Path, pattern: str) -> list[Path]:
-    files = [p for p in folder.glob(pattern) if p.is_file() and p.suffix.lower() in IMAGE_EXTS]
-    if "/" not in pattern:  # a case-insensitive match on names for the plain patterns
+    if "/" in pattern:
+        files = [p for p in folder.glob(pattern) if p.is_file() and p.suffix.lower() in IMAGE_EXTS]
+    else:
+        # Names match case-insensitively, except the single-letter L/R suffix pattern.
+        exact = pattern in ("*L.*", "*R.*")
         files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTS
-                 and fnmatch.fnmatchcase(p.name.lower(), pattern.lower())]
-        if pattern in ("*L.*", "*R.*"):  # case matters for the single-letter suffix
-            files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTS
-                     and fnmatch.fnmatchcase(p.name, pattern)]
+                 and (fnmatch.fnmatchcase(p.name, pattern) if exact
+                      else fnmatch.fnmatchcase(p.name.lower(), pattern.lower()))]
     return sorted(files, key=lambda p: _natural_key(p.name))
 
 
@@ -221,8 +222,6 @@ def parse_flags(model: str = "brown", fix: Iterable[str] = ()) -> tuple[int, int
             if name not in FIX_FLAGS:
                 raise InputError("--fix", f"unknown parameter group '{name}' (use {', '.join(FIX_FLAGS)})")
             flags |= FIX_FLAGS[name]
-    if model == "brown" and flags & (cv2.CALIB_FIX_K4 | cv2.CALIB_FIX_K5 | cv2.CALIB_FIX_K6 | cv2.CALIB_FIX_S1_S2_S3_S4):
-        pass  # harmless: these terms are not in the Brown model
     return flags & ~_STEREO_ONLY, flags
 
 

@@ -9,7 +9,7 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from strobostereo.cli.app import app, console, err_console, progress
+from strobostereo.cli.app import app, console, progress
 from strobostereo.core.errors import InputError
 
 

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from strobostereo.calibration import Board, calibrate, calibrate_folder, detect_pairs, pair_images, rectify_stereo
+from strobostereo.calibration import Board, calibrate, detect_pairs, pair_images, rectify_stereo
 from strobostereo.calibration.dice import dice_rotation, read_dice_camera_system
 from strobostereo.calibration.rectify import epipolar_error
 from strobostereo.calibration.stereo import solve_stereo, build_views, joint_standard_errors, parse_flags
