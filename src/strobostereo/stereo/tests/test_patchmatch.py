@@ -49,6 +49,17 @@ def test_deterministic_given_seed_and_left_right_check_without_fill():
     d2, c2 = match_patchmatch(left, right, 0.0, 16.0, seed=7, median_px=1, **kw)
     np.testing.assert_array_equal(d1, d2)
     np.testing.assert_array_equal(c1, c2)
+    import numba
+
+    n0 = numba.get_num_threads()
+    try:  # red–black updates read only the other colour: the thread count cannot change the map
+        numba.set_num_threads(1)
+        d1t, _ = match_patchmatch(left, right, 0.0, 16.0, seed=7, median_px=1, **kw)
+    finally:
+        numba.set_num_threads(n0)
+    np.testing.assert_array_equal(d1, d1t)
+    d4, _ = match_patchmatch(left, right, 0.0, 16.0, seed=8, median_px=1, **kw)
+    assert not np.array_equal(d1, d4)  # the seed is used
     d3, c3 = match_patchmatch(left, right, 0.0, 16.0, seed=7, fill=False, **kw)
     # unfilled: pixels failing the left–right check are NaN and carry zero confidence
     assert np.isnan(d3).any()
