@@ -229,6 +229,8 @@ class StereoReconstructor:
         self.check_every = int(check_every)
         self._calls = 0
         self._last_across = 0.0
+        self._matcher = None
+        self._matcher_key = None
         self.rect = rectification or rectify_stereo(calib)
         if tuple(self.rect.size) != tuple(calib.image_size):
             raise InputError("rectification", "new_size differs from the image size; not supported by reconstruct")
@@ -325,6 +327,16 @@ class StereoReconstructor:
             else:
                 k = int(round(-across))
                 rr = _shift_rows(rr, k)
+        if self.mode == "fast" and "matcher" not in kw:
+            # one SGBM object per search range, as a plain OpenCV script keeps one: it also keeps
+            # its working buffers between frames
+            key = (float(d0), float(d1), int(kw.get("block_size", 5)))
+            if self._matcher_key != key:
+                from strobostereo.stereo.sgbm import sgbm_matcher
+
+                self._matcher = sgbm_matcher(d0, d1, key[2], three_way=kw.get("three_way", True))
+                self._matcher_key = key
+            kw["matcher"] = self._matcher
         res = match(rl, rr, d0, d1, self.mode, in_view=in_view, allow_nan=True, **kw)
         if vertical:
             res = _transpose_result(res)
