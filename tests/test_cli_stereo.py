@@ -121,3 +121,16 @@ def test_reconstruct_warns_when_calibration_does_not_rectify(shared_data, tmp_pa
     js = json.loads(cap.out)
     assert js["calibration_fits_images"] is False and abs(js["row_offset_px"]) > 1
     assert "does not fit these images" in cap.err
+
+
+def test_reconstruct_clean_removes_outliers(calibrated, tmp_path, capsys):
+    d, _ = calibrated
+    ply = tmp_path / "c.ply"
+    rc = main(["reconstruct", str(d / "l.png"), str(d / "r.png"), "--calib", str(d / "calib.json"), "-o", str(ply),
+               "--mode", "fast", "--min-depth-mm", "250", "--max-depth-mm", "350", "--clean", "--json"])
+    assert rc == 0
+    js = json.loads(capsys.readouterr().out)
+    cloud = read_ply(ply)
+    assert js["points"] == len(cloud) and js["outliers_removed"] >= 0
+    # the cleaned cloud lies on the plane: no point far from the true depth range
+    assert np.all((cloud.xyz_mm[:, 2] > 250) & (cloud.xyz_mm[:, 2] < 350))

@@ -68,3 +68,36 @@ def test_bad_input(pair, bad):
     with pytest.raises(InputError) as ei:
         match(left, right, **kw)
     assert str(ei.value)
+
+
+def test_precise_meets_issue_targets_on_dic_speckle_with_sensor_noise():
+    """Issue 2 target: std ≤ 0.005 px and |bias| ≤ 0.002 px (31×31), SGBM an order of magnitude worse."""
+    from scipy import ndimage
+
+    from strobostereo.stereo.tests._synth import dic_speckle
+
+    rng = np.random.default_rng(7)
+    H, W = 140, 200
+    S = dic_speckle((H, W + 60), seed=11)
+    ys, xs = np.mgrid[0:H, 0:W].astype(float)
+
+    def sensor(img):  # 12-bit camera: full well 10 500 e⁻, read noise 7 e⁻
+        e = (0.08 + 0.77 * img) * 10500
+        e = rng.poisson(e) + rng.normal(0, 7, e.shape)
+        return np.clip(np.round(e / 10500 * 4095), 0, 4095).astype(np.uint16)
+
+    errs, errs_sgbm = [], []
+    for d in (9.15, 9.5, 9.85):
+        L = sensor(ndimage.map_coordinates(S, [ys, xs + 30], order=5, mode="mirror"))
+        R = sensor(ndimage.map_coordinates(S, [ys, xs + 30 + d], order=5, mode="mirror"))
+        r = match(L, R, 0, 32, mode="precise", subset=31, step=4)
+        e = r.grid_disparity_px - d
+        errs.append(e[np.isfinite(e)])
+        f = match(L, R, 0, 32, mode="fast").disparity_px - d
+        errs_sgbm.append(f[np.isfinite(f)])
+    e = np.concatenate(errs)
+    assert e.size > 1500
+    assert np.std(e) <= 0.005
+    assert abs(np.mean(e)) <= 0.002
+    assert max(abs(np.mean(x)) for x in errs) <= 0.002
+    assert np.sqrt(np.mean(np.concatenate(errs_sgbm) ** 2)) > 10 * np.sqrt(np.mean(e**2))
