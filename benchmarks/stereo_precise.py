@@ -184,8 +184,10 @@ def section_d():
     for pad in tr["pads"]:
         on |= np.hypot(u - pad["center_uv_mm"][0], v - pad["center_uv_mm"][1]) < pad["size_mm"] / 2 + 0.5
     base = ~on & (np.abs(u) < tr["width_mm"] / 2 - 1) & (np.abs(v) < tr["height_mm"] / 2 - 1)
-    pl = fit_plane(P[base])
-    print(f"  base plane residual {pl.rms_um:.2f} µm rms ({base.sum()} points)")
+    pl0 = fit_plane(P[base])
+    pl = fit_plane(P[base], clip_sigma=3.5)  # robust: subsets straddling the pads' walls are outliers
+    print(f"  base plane residual: LS {pl0.rms_um:.2f} µm rms ({base.sum()} points); robust (3.5σ MAD clip) "
+          f"{pl.rms_um:.2f} µm rms over its inliers; heights below are above the robust plane")
     for pad in tr["pads"]:
         inner = np.hypot(u - pad["center_uv_mm"][0], v - pad["center_uv_mm"][1]) < 0.35 * pad["size_mm"]
         h = np.median(-pl.distance_mm(P[inner]))

@@ -48,11 +48,30 @@ class PlaneFit:
         return float(np.degrees(np.arccos(min(1.0, abs(self.normal[2])))))
 
 
-def fit_plane(points, weights=None) -> PlaneFit:
-    """Orthogonal-regression plane (smallest singular vector of the centred points; ISO 25178-2 LS plane)."""
+def fit_plane(points, weights=None, clip_sigma: float | None = None, max_iter: int = 10) -> PlaneFit:
+    """Orthogonal-regression plane (smallest singular vector of the centred points; ISO 25178-2 LS plane).
+
+    ``clip_sigma`` makes it robust: refit on the points within ``clip_sigma``·σ of the plane, σ from
+    the median absolute deviation (1.4826·MAD), until the inlier set is stable. ``rms_um`` is then
+    over the inliers.
+    """
     xyz = _xyz(points)
     if xyz.shape[0] < 3:
         raise InputError("points", f"a plane needs ≥ 3 finite points, got {xyz.shape[0]}")
+    if clip_sigma is not None:
+        if not clip_sigma > 0:
+            raise InputError("clip_sigma", f"must be positive, got {clip_sigma}")
+        keep = np.ones(xyz.shape[0], bool)
+        fit = fit_plane(xyz, weights)
+        for _ in range(max_iter):
+            r = fit.distance_mm(xyz)
+            s = 1.4826 * np.median(np.abs(r[keep] - np.median(r[keep])))
+            new = np.abs(r) <= clip_sigma * max(s, 1e-12)
+            if new.sum() < 3 or np.array_equal(new, keep):
+                break
+            keep = new
+            fit = fit_plane(xyz[keep], None if weights is None else np.asarray(weights, float)[keep])
+        return fit
     w = np.ones(xyz.shape[0]) if weights is None else np.asarray(weights, float)[: xyz.shape[0]]
     c = (xyz * w[:, None]).sum(0) / w.sum()
     _, _, vt = np.linalg.svd((xyz - c) * np.sqrt(w)[:, None], full_matrices=False)

@@ -77,3 +77,17 @@ def test_height_map_from_cloud_recovers_step():
     outer = np.nanmedian(np.r_[h[:10].ravel(), h[-10:].ravel()])
     # heights are orthogonal to the tilted plane: 20 µm · cos(atan 0.2)
     assert abs((inner - outer) - 20 / np.sqrt(1.04)) < 0.2
+
+
+def test_robust_plane_ignores_outliers():
+    rng = np.random.default_rng(3)
+    x, y = rng.uniform(-10, 10, (2, 3000))
+    z = 50 + 0.05 * x + rng.normal(0, 1e-3, x.size)
+    z[:150] += rng.uniform(0.02, 0.05, 150)  # 5 % gross outliers on one side
+    P = np.stack([x, y, z], 1)
+    ls, rob = fit_plane(P), fit_plane(P, clip_sigma=3.5)
+    n_true = np.array([-0.05, 0, 1.0]) / np.linalg.norm([-0.05, 0, 1.0])
+    assert abs(rob.distance_mm(np.array([[0, 0, 50.0]]))[0]) < 2e-4  # offset within 0.2 µm
+    assert abs(ls.distance_mm(np.array([[0, 0, 50.0]]))[0]) > 1e-3  # plain LS is pulled by > 1 µm
+    np.testing.assert_allclose(rob.normal, n_true, atol=1e-5)
+    assert rob.rms_um < 1.2

@@ -35,7 +35,8 @@ def test_discs_step_heights():
     for pad in tr["pads"]:
         on_pad |= np.hypot(u - pad["center_uv_mm"][0], v - pad["center_uv_mm"][1]) < pad["size_mm"] / 2 + 0.5
     base = ~on_pad & (np.abs(u) < tr["width_mm"] / 2 - 1) & (np.abs(v) < tr["height_mm"] / 2 - 1)
-    plane = fit_plane(P[base])
+    # robust LS base plane (3.5σ MAD clipping): subsets straddling the pads' walls are outliers
+    plane = fit_plane(P[base], clip_sigma=3.5)
     for pad in tr["pads"]:
         inner = np.hypot(u - pad["center_uv_mm"][0], v - pad["center_uv_mm"][1]) < 0.35 * pad["size_mm"]
         assert inner.sum() > 100
