@@ -544,8 +544,13 @@ def surface_normal(kind, a, b, px, py, pz, cphi, sphi, geo, harm, defects, pat, 
         R0 = geo[12]
         th = a
         z = b
-        cth = math.cos(th)
-        sth = math.sin(th)
+        # part-frame cos/sin of θ from the hit point (no trig): world angle, then turn back by φ
+        rx, ry, rz = px - geo[0], py - geo[1], pz - geo[2]
+        xw = rx * geo[6] + ry * geo[7] + rz * geo[8]
+        yw = rx * geo[9] + ry * geo[10] + rz * geo[11]
+        rw = math.sqrt(xw * xw + yw * yw)
+        cth = (xw * cphi + yw * sphi) / rw
+        sth = (yw * cphi - xw * sphi) / rw
         if not math.isnan(g1):
             drdth, drdz = g1, g2  # from the intersection's last Newton step
             r0 = R0 + geo[18]

@@ -79,6 +79,9 @@ def test_glare_saturates_under_white_and_is_textured_under_uv():
     # under UV the same pixels are not saturated and carry the particle texture
     u = uv.pair.left[band].astype(float)
     assert (u == dn_max).mean() < 0.001
+    # bare polished metal saturates the same way under white light
+    bare = render_frame(rig, make_scene("gauge-pin", material="polished"), lighting="white", seed=1)
+    assert (bare.pair.left[band] == dn_max).mean() > 0.9
     g = 4095 / 10500
     noise = np.sqrt(u.mean() * g + (7 * g) ** 2)  # shot + read noise in DN
     assert u.std() > 5 * noise
