@@ -719,7 +719,11 @@ def render_view(cam, Rcw, C, W, H, kind, geo, harm, defects, pat, nmarch, tex, t
                     if samples[s, 4] > 0.0:
                         out_vis[row, col] = True
                         out_depth[row, col] = t
-                        out_a[row, col] = a
+                        if kind == 1:  # θ in degrees on [0, 360)
+                            adeg = a * (180.0 / math.pi)
+                            out_a[row, col] = adeg - 360.0 * math.floor(adeg / 360.0)
+                        else:
+                            out_a[row, col] = a
                         out_b[row, col] = b
                 else:
                     acc += w * background

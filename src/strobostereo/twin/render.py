@@ -73,6 +73,11 @@ def check_strobe(rpm: float, pulse_us: float, lighting: str, rig: Rig | None = N
             raise InputError("pulse_us", f"{pulse_us:g} µs is longer than the camera exposure ({exp:g} µs)")
 
 
+def check_supersample(supersample) -> None:
+    if not isinstance(supersample, (int, np.integer)) or isinstance(supersample, bool) or not 3 <= supersample <= 8:
+        raise InputError("supersample", f"must be an integer in 3..8 (S×S rays per pixel), got {supersample}")
+
+
 def _samples(S: int, n_t: int, dphi_total: float) -> np.ndarray:
     """Supersample table rows [dx, dy, dphi, weight, is_truth]: S×S positions, stratified times."""
     offs = (np.arange(S) + 0.5) / S - 0.5
@@ -127,8 +132,7 @@ def render_frame(rig: Rig, scene: Scene, angle_deg: float = 0.0, rpm: float = 90
     pose : board pose index (default ``trigger_index`` modulo the number of poses)
     """
     check_strobe(rpm, pulse_us, lighting, rig)
-    if not isinstance(supersample, (int, np.integer)) or supersample < 3 or supersample > 8:
-        raise InputError("supersample", f"must be an integer in 3..8 (S×S rays per pixel), got {supersample}")
+    check_supersample(supersample)
     if not math.isfinite(angle_deg):
         raise InputError("angle_deg", "must be finite")
     pix = rig.object_pixel_mm()
@@ -179,8 +183,6 @@ def render_frame(rig: Rig, scene: Scene, angle_deg: float = 0.0, rpm: float = 90
         K.render_view(camv, np.ascontiguousarray(cam.R_wc.T), cam.C_mm.copy(), w, h, scene.kind, geo, feats,
                       scene.defects, scene.pat, scene.nmarch, coef, texp, mat, light, samples, phi_true, 0.0,
                       rad, dep, a, b, vis)
-        if scene.kind == 1:
-            a = np.degrees(a) % 360.0
         spec = cam.spec
         if spec.psf_sigma_px > 0:
             from scipy import ndimage

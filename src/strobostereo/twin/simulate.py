@@ -19,7 +19,7 @@ import numpy as np
 from strobostereo.core.errors import InputError
 from strobostereo.io.atomic import write_bytes_atomic, write_json_atomic
 from strobostereo.io.runstore import RunWriter
-from strobostereo.twin.render import check_strobe, render_frame
+from strobostereo.twin.render import check_strobe, check_supersample, render_frame
 from strobostereo.twin.rig import Rig, load_rig
 from strobostereo.twin.scenes import Scene, make_scene
 
@@ -52,6 +52,7 @@ def simulate(scene: Scene | str, out_dir: str | os.PathLike, frames: int = 18, r
     if not isinstance(frames, (int, np.integer)) or frames < 1 or frames > 100000:
         raise InputError("frames", f"must be a positive integer, got {frames}")
     check_strobe(rpm, pulse_us, lighting, rig)
+    check_supersample(supersample)
     if scene.name == "board":
         for p in scene.board_poses(rig):
             scene.check_in_view(rig, p)

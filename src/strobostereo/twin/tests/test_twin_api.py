@@ -222,6 +222,10 @@ def test_bad_input_errors_before_rendering(small_rig, tmp_path):
     out = tmp_path / "run"
     with pytest.raises(InputError, match="field of view"):
         simulate(far, out, frames=2, rig=small_rig)
+    with pytest.raises(InputError, match="supersample"):
+        simulate(sc, out, frames=2, rig=small_rig, supersample=2)
+    with pytest.raises(InputError, match="exposure"):
+        simulate(sc, out, frames=2, rig=small_rig, rpm=0.0, pulse_us=5000.0)
     assert not out.exists()  # nothing written
 
 
