@@ -50,3 +50,21 @@ def test_simulate_cli_subprocess_no_traceback(tmp_path):
                         "-p", "radius_mm=-2"], capture_output=True, text=True)
     assert r.returncode == 2
     assert "Traceback" not in r.stderr and "radius_mm" in r.stderr
+
+
+def test_simulate_cli_rig_toml(tmp_path, capsys):
+    toml = tmp_path / "rig.toml"
+    toml.write_text(
+        'name = "tiny"\n[camera]\nwidth_px = 128\nheight_px = 96\npixel_um = "37.5 um"\nfocal_mm = 27.4\n'
+        '[geometry]\nbaseline_mm = "40 mm"\nworking_distance_mm = 140\n'
+    )
+    out = tmp_path / "run"
+    assert main(["simulate", "board", "-o", str(out), "--frames", "2", "--rig", str(toml), "--json"]) == 0
+    truth = json.loads((out / "truth.json").read_text())
+    assert truth["calibration"]["image_size"] == [128, 96]
+    assert abs(np.linalg.norm(truth["calibration"]["T"]) - 40.0) < 1e-9
+    assert "board_pose_left" in truth["frames"][1]
+    capsys.readouterr()
+    toml.write_text(toml.read_text().replace('baseline_mm = "40 mm"', 'baseline_mm = "4 cm"'))
+    assert main(["simulate", "board", "-o", str(tmp_path / "r2"), "--rig", str(toml)]) == 2
+    assert "baseline_mm" in capsys.readouterr().err
