@@ -396,7 +396,7 @@ def _eval_f(t, kind, p0, p1, p2, d0, d1, d2, cphi, sphi, geo, harm, defects, pat
 
 
 @njit(cache=True, error_model="numpy")
-def intersect(ox, oy, oz, dx, dy, dz, kind, geo, harm, defects, pat, nmarch, cphi, sphi):
+def intersect(ox, oy, oz, dx, dy, dz, kind, geo, harm, defects, pat, nmarch, cphi, sphi, tol=1e-7):
     """First hit of the ray o + t·d (world). Returns (hit, t, a, b) with (a, b) surface coordinates:
     (θ rad, z mm) for kind 1, (u, v) mm for kind 0. For kind 0 ``harm`` holds the plate features."""
     if kind == 0:
@@ -488,7 +488,7 @@ def intersect(ox, oy, oz, dx, dy, dz, kind, geo, harm, defects, pat, nmarch, cph
             if not (tn >= lo and tn <= hi):
                 break
             t = tn
-            if abs(step) < 1e-7:  # quadratic: the remaining error is ~1e-13 mm
+            if abs(step) < tol:  # quadratic: after a 1e-7 step the error is ~1e-13 mm
                 ok = True
                 break
         if not ok:
@@ -709,7 +709,10 @@ def render_view(cam, Rcw, C, W, H, kind, geo, harm, defects, pat, nmarch, tex, t
                 wz = Rcw[2, 0] * x + Rcw[2, 1] * y + Rcw[2, 2]
                 cphi = cph[s]
                 sphi = sph[s]
-                hit, t, a, b, g1, g2 = intersect(C[0], C[1], C[2], wx, wy, wz, kind, geo, harm, defects, pat, nmarch, cphi, sphi)
+                # truth samples converge fully; the others only feed the radiance, where a
+                # 1e-5 mm Newton step leaves < 1e-8 mm (< 1e-6 px) of position error
+                tol = 1e-7 if samples[s, 4] > 0.0 else 1e-5
+                hit, t, a, b, g1, g2 = intersect(C[0], C[1], C[2], wx, wy, wz, kind, geo, harm, defects, pat, nmarch, cphi, sphi, tol)
                 w = samples[s, 3]
                 if hit:
                     px = C[0] + t * wx
