@@ -1,0 +1,119 @@
+"""``strobostereo demo``: the main job on the digital twin, end to end, against the twin's truth.
+
+One job at a small scale (480×360 px, 3 frames) is shared by the accuracy and report tests; the
+CLI tests check options and one-line errors without rendering.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from strobostereo.cli.main import main
+from strobostereo.core import StereoCalibration
+from strobostereo.core.errors import InputError
+from strobostereo.pipeline import run_demo
+
+
+@pytest.fixture(scope="module")
+def discs_job(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "out"
+    return run_demo(out, scene="discs", scale=0.375, frames=3, board_views=6, seed=0)
+
+
+def test_calibration_check_is_close_to_the_exact_rig(discs_job):
+    c = discs_job.calibration_check
+    # measured at this scale: fx within 0.1 %, baseline within 0.03 mm (docs/demo.md)
+    for side in ("left", "right"):
+        assert abs(c["cameras"][side]["fx_error_pct"]) < 0.3
+    assert abs(c["baseline_error_mm"]) < 0.1
+    assert c["rms_px"] < 0.15
+    # the reconstruction used our calibration, not the exact one
+    cal = StereoCalibration.load(discs_job.calibration_path)
+    assert cal.meta.get("board") and "world_to_left" not in cal.meta
+
+
+def test_pad_heights_match_the_truth(discs_job):
+    ms = {m["name"]: m for m in discs_job.measurements}
+    pads = [m for n, m in ms.items() if n.startswith("pad ")]
+    assert [round(m["truth"]) for m in pads] == [100, 300, 500, 1000]
+    for m in pads:
+        assert m["frames_ok"] == 3
+        # stated tolerance at 480×360 px with our calibration: ±(5 µm + 1 % of the height)
+        assert abs(m["error"]) <= 5.0 + 0.01 * m["truth"], m
+        # the exact-calibration reference is at least as good (matching part of the error)
+        assert abs(m["error_exact_calibration"]) <= 5.0 + 0.01 * m["truth"], m
+    assert ms["base plane residual rms"]["measured"] < 15.0
+
+
+def test_per_frame_quality_and_plan(discs_job):
+    s = discs_job.summary
+    assert len(s["frames"]) == 3
+    for f in s["frames"]:
+        assert f["valid_fraction"] > 0.4
+        assert f["calibration_fits_images"]
+        assert f["sigma_depth_um"] is not None and 0 < f["sigma_depth_um"] < 10
+    p = s["plan"]
+    assert p["mode"] == "phase-shifting" and p["counts_per_rev"] == 8192 and len(p["frames"]) == 3
+    assert np.allclose([f["angle_deg"] for f in p["frames"]], [0, 120, 240], atol=360 / 8192)
+    assert s["acquisition"]["recorded"] == 3
+
+
+def test_report_files_exist_and_hold_the_results(discs_job):
+    out = discs_job.out_dir
+    html = discs_job.report_path.read_text()
+    assert discs_job.report_path.stat().st_size > 50_000  # embedded figures
+    assert "Calibration check" in html and "Strobe plan" in html and "data:image/png;base64," in html
+    assert html.count("<img") >= 3  # depth map, height map, profile
+    summary = json.loads(discs_job.summary_path.read_text())
+    assert summary["measurements"][0]["name"] == "pad 0 height"
+    assert (out / "calib.html").stat().st_size > 10_000
+    assert (out / "run" / "manifest.json").is_file()
+    assert len(list((out / "run" / "left").glob("*.png"))) == 3
+
+
+@pytest.mark.parametrize("kw, what", [
+    (dict(scene="teapot"), "scene"),
+    (dict(scale=0.0), "scale"),
+    (dict(scale=2.0), "scale"),
+    (dict(frames=0), "frames"),
+    (dict(frames=2.5), "frames"),
+    (dict(board_views=2), "board_views"),
+    (dict(rpm=-5.0), "rpm"),
+    (dict(mode="slow"), "mode"),
+])
+def test_bad_arguments_raise_input_error(tmp_path, kw, what):
+    with pytest.raises(InputError) as e:
+        run_demo(tmp_path / "o", **kw)
+    assert e.value.what == what
+    assert not (tmp_path / "o").exists()  # nothing written before the inputs are checked
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--scene", "teapot"], "unknown demo scene 'teapot'"),
+    (["--frames", "0"], "frames"),
+    (["--scale", "5"], "scale"),
+    (["--mode", "slow"], "mode"),
+])
+def test_cli_bad_options_are_one_line_exit_2(tmp_path, capsys, argv, needle):
+    assert main(["demo", "-o", str(tmp_path / "o"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_cli_output_is_a_file(tmp_path, capsys):
+    f = tmp_path / "file.txt"
+    f.write_text("x")
+    assert main(["demo", "-o", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "exists and is not a folder" in err and "Traceback" not in err
+
+
+def test_choose_mode_falls_back_to_fast_with_a_note():
+    from strobostereo.pipeline.demo import choose_mode
+
+    assert choose_mode("auto", 0.375, 3) == ("precise", None)
+    mode, note = choose_mode("auto", 1.0, 360)
+    assert mode == "fast" and "precise mode would take" in note
+    assert choose_mode("precise", 1.0, 360) == ("precise", None)
