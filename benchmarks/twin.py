@@ -175,6 +175,8 @@ def bench_calibration(scale: float, n_poses: int, noise: bool):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer repeats and smaller renders")
+    ap.add_argument("--reps", type=int, default=None, help="speed repeats (best and median are reported)")
+    ap.add_argument("--speed-only", action="store_true", help="only the render-speed table")
     args = ap.parse_args()
     numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
     console.print(f"numba threads {numba.get_num_threads()}, cores {os.cpu_count()}, load average before {os.getloadavg()}")
@@ -182,10 +184,12 @@ def main():
     t = Table(title="render speed: gauge-pin stereo pair, 3×3 supersampling, noise on (target <= 2 s on 2 cores)")
     for c in ("image", "wall best s", "wall median s", "CPU s", "CPU/2 s (2 free cores)", "target s", "ratio CPU/2 : target"):
         t.add_column(c)
-    for label, wb, wm, cpu in bench_speed(2 if args.quick else 4):
+    for label, wb, wm, cpu in bench_speed(args.reps or (2 if args.quick else 4)):
         t.add_row(label, f"{wb:.2f}", f"{wm:.2f}", f"{cpu:.2f}", f"{cpu / 2:.2f}", "2.00", f"{cpu / 2 / 2.0:.2f}")
     console.print(t)
     console.print(f"load average after speed runs {os.getloadavg()}")
+    if args.speed_only:
+        return
 
     t_o, t_t, e_o, e_t, nhit = bench_intersection(2000 if args.quick else 5000)
     t = Table(title="ray–cylinder intersection (perfect Ø8 mm pin, 1 thread CPU time) vs trimesh 4096-facet mesh (rtree)")
