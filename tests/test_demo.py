@@ -5,6 +5,8 @@ CLI tests check options and one-line errors without rendering.
 """
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -15,10 +17,33 @@ from strobostereo.core.errors import InputError
 from strobostereo.pipeline import run_demo
 
 
+class _Job:
+    """The job's outputs as the CLI left them (``--json`` stdout and the files)."""
+
+    def __init__(self, out, stdout_summary):
+        self.out_dir = out
+        self.report_path = out / "report.html"
+        self.summary_path = out / "summary.json"
+        self.calibration_path = out / "calib.json"
+        self.summary = json.loads(self.summary_path.read_text())
+        self.stdout_summary = stdout_summary
+        self.measurements = self.summary["measurements"]
+        self.calibration_check = self.summary["calibration_check"]
+
+
 @pytest.fixture(scope="module")
 def discs_job(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo") / "out"
-    return run_demo(out, scene="discs", scale=0.375, frames=3, board_views=6, seed=0)
+    cmd = [sys.executable, "-m", "strobostereo.cli.main", "demo", "-o", str(out), "--scene", "discs",
+           "--scale", "0.375", "--frames", "3", "--board-views", "6", "--seed", "0", "--json"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return _Job(out, json.loads(p.stdout))  # --json: stdout holds the summary and nothing else
+
+
+def test_json_stdout_is_the_summary(discs_job):
+    assert discs_job.stdout_summary["measurements"] == discs_job.summary["measurements"]
+    assert discs_job.summary["settings"]["mode"] == "precise"
 
 
 def test_calibration_check_is_close_to_the_exact_rig(discs_job):
