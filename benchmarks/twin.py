@@ -191,7 +191,19 @@ def main():
     if args.speed_only:
         return
 
-    t_o, t_t, e_o, e_t, nhit = bench_intersection(2000 if args.quick else 5000)
+    try:
+        import rtree  # noqa: F401  (trimesh's ray–mesh intersector needs it)
+    except ImportError:
+        console.print("trimesh peer skipped: `pip install rtree` for trimesh's RayMeshIntersector")
+        t_o = None
+    else:
+        t_o, t_t, e_o, e_t, nhit = bench_intersection(2000 if args.quick else 5000)
+    if t_o is not None:
+        _print_intersection(t_o, t_t, e_o, e_t)
+    _rest(args)
+
+
+def _print_intersection(t_o, t_t, e_o, e_t):
     t = Table(title="ray–cylinder intersection (perfect Ø8 mm pin, 1 thread CPU time) vs trimesh 4096-facet mesh (rtree)")
     for c in ("figure", "ours", "trimesh", "ratio trimesh/ours"):
         t.add_column(c)
@@ -199,6 +211,8 @@ def main():
     t.add_row("max depth error vs analytic", f"{e_o * 1e6:.2e} nm", f"{e_t * 1e6:.2e} nm", f"{e_t / max(e_o, 1e-15):.1e}")
     console.print(t)
 
+
+def _rest(args):
     scale = 0.25 if args.quick else 0.5
     t = Table(title=f"warp right → left through the true depth, residual shift rms (px), scale {scale} (target < 0.005)")
     for c in ("scene", "blocks", "ours (map_coordinates order 3) x, y", "cv2.remap INTER_CUBIC x, y", "ratio remap/ours"):
