@@ -9,8 +9,12 @@ settings (3-way, block 5, P1 = 8·b², P2 = 32·b², uniqueness 10, disp12MaxDif
 * ``plain cv2``: cv2.remap (linear) of both views with the precomputed rectification maps,
   StereoSGBM.compute, cv2.reprojectImageTo3D — points on the *rectified* grid, no checks.
 * ``strobostereo fast``: StereoReconstructor(calib, "fast") — the same remap and SGBM, plus the
-  textureless-region test, the row-offset check of the rectified pair, the depth map and xyz on
-  the *unrectified* left grid (through the calibrated model) and the point cloud.
+  textureless-region test, the row-offset check of the rectified pair (every 16th pair), the
+  depth map and xyz on the *unrectified* left grid (through the calibrated model). The point cloud
+  is built lazily on first access, so it is not timed.
+* ``strobostereo fast, rectified grid``: the same with ``output_grid="rectified"``: depth and xyz
+  (rotated into the left camera frame) on the rectified left grid, the grid the plain script's
+  points are on — the like-for-like comparison.
 
 Set-up that depends only on the calibration (maps, matcher) is done once, outside the timing, for
 both. The two are interleaved pair by pair; the best total of ``--repeats`` and the median per-repeat
@@ -20,6 +24,7 @@ ratio are reported, and the accuracy of both against the true depth is printed t
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -46,6 +51,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--pairs", type=int, default=18)
     a = ap.parse_args(argv)
+    load0 = os.getloadavg()
     cal = make_rig(size=(640, 480), f=1200.0, baseline=40.0)
     pairs, truths = [], []
     for k in range(a.pairs):
@@ -54,6 +60,7 @@ def main(argv=None):
         pairs.append(FramePair(to8(L), to8(R), index=k))
         truths.append(Z)
     rc = StereoReconstructor(cal, "fast", depth_range_mm=(270, 400))
+    rcr = StereoReconstructor(cal, "fast", depth_range_mm=(270, 400), output_grid="rectified")
     d0, d1 = rc.min_disparity, rc.max_disparity
     rect = rectify_stereo(cal)
     sg = sgbm_matcher(d0, d1, 5)
@@ -67,26 +74,40 @@ def main(argv=None):
 
     for p in pairs[:3]:  # warm-up (numba, OpenCV allocations)
         rc(p)
+        rcr(p)
         plain_one(p)
     # interleaved pair by pair, so that the load of the shared machine hits both alike
-    t_ours, t_plain = [], []
+    t_ours, t_rect, t_plain = [], [], []
     for _ in range(a.repeats):
-        so = sp = 0.0
-        recs, pts = [], []
+        so = sr = sp = 0.0
+        recs, recs_r, pts = [], [], []
         for p in pairs:
             t = time.perf_counter()
             recs.append(rc(p))
             so += time.perf_counter() - t
             t = time.perf_counter()
+            recs_r.append(rcr(p))
+            sr += time.perf_counter() - t
+            t = time.perf_counter()
             pts.append(plain_one(p))
             sp += time.perf_counter() - t
         t_ours.append(so)
+        t_rect.append(sr)
         t_plain.append(sp)
     # accuracy (median |ΔZ| on each side's own valid pixels)
     e_ours = np.concatenate([(r.depth.depth_mm - Z)[np.isfinite(r.depth.depth_mm)] for r, Z in zip(recs, truths)])
     valid_ours = np.mean([np.isfinite(r.depth.depth_mm).mean() for r in recs])
     # the plain script's points live on the rectified grid: compare Z with the true depth along the
     # same rays, i.e. rectified left pixel → left camera frame → true plane depth
+    # rectified-grid output: project its left-frame points into the left camera, as for the plain script
+    e_rect, valid_rect = [], np.mean([r.depth.valid.mean() for r in recs_r])
+    for r, Z in zip(recs_r, truths):
+        Xl = r.depth.xyz_mm[r.depth.valid].astype(np.float64)
+        uv = cal.left.project(Xl)
+        ui, vi = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+        ins = (ui >= 0) & (vi >= 0) & (ui < 640) & (vi < 480)
+        e_rect.append(Xl[ins, 2] - Z[vi[ins], ui[ins]])
+    e_rect = np.concatenate(e_rect)
     e_plain = []
     for P, Z, rcal in zip(pts, truths, [cal] * len(pts)):
         disp_ok = np.isfinite(P[..., 2]) & (np.abs(P[..., 2]) < 1e4)
@@ -96,19 +117,26 @@ def main(argv=None):
         ins = (ui >= 0) & (vi >= 0) & (ui < 640) & (vi < 480)
         e_plain.append(Xl[ins, 2] - Z[vi[ins], ui[ins]])
     e_plain = np.concatenate(e_plain)
-    bo, bp = min(t_ours), min(t_plain)
+    bo, br, bp = min(t_ours), min(t_rect), min(t_plain)
     rows = [
-        ("strobostereo fast (rectify+SGBM+checks+unrectified depth+cloud)", bo, valid_ours, np.median(np.abs(e_ours))),
+        ("strobostereo fast (rectify+SGBM+checks+unrectified depth)", bo, valid_ours, np.median(np.abs(e_ours))),
+        ("strobostereo fast, output_grid=rectified (rectify+SGBM+checks+depth)", br, valid_rect,
+         np.median(np.abs(e_rect))),
         ("plain cv2 (remap+SGBM_3WAY+reprojectImageTo3D)", bp, float("nan"), np.median(np.abs(e_plain))),
     ]
     print(f"{a.pairs} VGA pairs, best of {a.repeats}, search {d0:.1f}..{d1:.1f} px")
+    print(f"load average at start: {load0}")
     print(f"{'method':68s} {'total s':>8s} {'valid':>6s} {'med |dZ| mm':>12s}")
     for name, t, v, e in rows:
         print(f"{name:68s} {t:8.3f} {v:6.2f} {e:12.4f}")
-    ratios = sorted(o / p for o, p in zip(t_ours, t_plain))
-    print(f"ratio ours / plain: best totals {bo / bp:.3f}, per-repeat median {ratios[len(ratios) // 2]:.3f} "
-          f"(range {ratios[0]:.3f}–{ratios[-1]:.3f}); target ≤ 1.1; absolute target ≤ 0.3 s total")
-    print(f"all runs (s): ours {['%.3f' % x for x in t_ours]}, plain {['%.3f' % x for x in t_plain]}")
+    for name, tt, b in (("unrectified grid", t_ours, bo), ("rectified grid", t_rect, br)):
+        ratios = sorted(o / p for o, p in zip(tt, t_plain))
+        print(f"ratio ours ({name}) / plain: best totals {b / bp:.3f}, per-repeat median "
+              f"{ratios[len(ratios) // 2]:.3f} (range {ratios[0]:.3f}–{ratios[-1]:.3f}); target ≤ 1.1")
+    print("absolute target ≤ 0.3 s total")
+    print(f"all runs (s): ours {['%.3f' % x for x in t_ours]}, rectified {['%.3f' % x for x in t_rect]}, "
+          f"plain {['%.3f' % x for x in t_plain]}")
+    print(f"load average at end: {os.getloadavg()}")
 
 
 if __name__ == "__main__":

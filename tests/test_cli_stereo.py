@@ -134,3 +134,17 @@ def test_reconstruct_clean_removes_outliers(calibrated, tmp_path, capsys):
     assert js["points"] == len(cloud) and js["outliers_removed"] >= 0
     # the cleaned cloud lies on the plane: no point far from the true depth range
     assert np.all((cloud.xyz_mm[:, 2] > 250) & (cloud.xyz_mm[:, 2] < 350))
+
+
+def test_reconstruct_rectified_grid_and_bad_grid(calibrated, tmp_path, capsys):
+    d, _ = calibrated
+    ply, dep = tmp_path / "c.ply", tmp_path / "d.npy"
+    args = ["reconstruct", str(d / "l.png"), str(d / "r.png"), "--calib", str(d / "calib.json"), "-o", str(ply),
+            "--mode", "fast", "--min-depth-mm", "250", "--max-depth-mm", "350"]
+    assert main(args + ["--depth", str(dep), "--grid", "rectified", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["grid"] == "rectified"
+    z = np.load(dep)
+    assert 250 < np.nanmedian(z) < 350  # the scene's plane lies at about 300 mm
+    assert main(args + ["--grid", "camera"]) == 2
+    assert "--grid" in capsys.readouterr().err

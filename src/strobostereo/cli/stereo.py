@@ -101,6 +101,8 @@ def reconstruct_cmd(
     subset: int = typer.Option(31, "--subset", help="precise: subset size (odd, px)."),
     step: int = typer.Option(4, "--step", help="precise: grid step (px)."),
     clean: bool = typer.Option(False, "--clean", help="Remove outliers (statistical + 3-D clustering) from the cloud."),
+    grid: str = typer.Option("unrectified", "--grid", help="Grid of --depth: unrectified (the left camera's pixels) "
+                             "or rectified (the rectified left grid; cheaper, no resampling)."),
     as_json: bool = typer.Option(False, "--json", help="Print a summary as JSON on stdout."),
 ) -> None:
     """Calibrated reconstruction: rectify, match, triangulate; cloud in the left camera frame (mm).
@@ -119,6 +121,8 @@ def reconstruct_cmd(
         raise InputError("--mode", f"must be fast or precise, got {mode!r}")
     if output.suffix.lower() != ".ply":
         raise InputError("--output", f"must end in .ply, got {output.name!r}")
+    if grid not in ("unrectified", "rectified"):
+        raise InputError("--grid", f"must be unrectified or rectified, got {grid!r}")
     if depth is not None and depth.suffix.lower() != ".npy":
         raise InputError("--depth", f"must end in .npy, got {depth.name!r}")
     if (min_depth_mm is None) != (max_depth_mm is None):
@@ -138,7 +142,8 @@ def reconstruct_cmd(
         try:
             rc = StereoReconstructor(
                 cal, mode, min_disparity=min_disparity, max_disparity=max_disparity,
-                depth_range_mm=None if min_depth_mm is None else (min_depth_mm, max_depth_mm), **kw)
+                depth_range_mm=None if min_depth_mm is None else (min_depth_mm, max_depth_mm), output_grid=grid,
+                **kw)
         except InputError as e:
             opt = {"depth range": "--min-depth-mm/--max-depth-mm", "disparity range": "--min-disparity/--max-disparity"}
             raise InputError(opt.get(e.what, e.what), e.problem) from None
@@ -157,7 +162,7 @@ def reconstruct_cmd(
     z = rec.depth.depth_mm
     ok = np.isfinite(z)
     summary = {
-        "output": str(output), "depth": None if depth is None else str(depth), "mode": mode,
+        "output": str(output), "depth": None if depth is None else str(depth), "mode": mode, "grid": grid,
         "points": len(cloud), "outliers_removed": int(cloud.meta.get("outliers_removed", 0)),
         "valid_fraction": float(ok.mean()), "low_confidence_fraction": rec.low_confidence_fraction,
         "median_depth_mm": float(np.median(z[ok])) if ok.any() else None,

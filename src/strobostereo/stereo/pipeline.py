@@ -28,6 +28,7 @@ from strobostereo.stereo._validate import as_grey_float, check_pair
 from strobostereo.stereo.triangulate import GridTriangulator, left_pixels_in_rectified, reproject
 
 MODES = ("fast", "precise", "quality")
+OUTPUT_GRIDS = ("unrectified", "rectified")
 LOW_CONFIDENCE = 0.5  # a pixel below this confidence counts as low-confidence
 
 
@@ -161,7 +162,9 @@ def match(left, right, min_disparity: float = 0.0, max_disparity: float = 64.0, 
 class Reconstruction:
     """Output of :func:`reconstruct`.
 
-    ``depth`` is on the unrectified left image grid (mm; ``xyz_mm``, ``sigma_mm``, ``confidence``);
+    ``depth`` is on the unrectified left image grid, or on the rectified left grid with
+    ``output_grid="rectified"`` (mm; ``xyz_mm`` always in the left camera frame, ``sigma_mm``,
+    ``confidence``; ``depth.meta["grid"]`` says which);
     ``cloud`` holds the measured points in the left camera frame (mm) with confidence and
     ``sigma_mm`` (1-σ along the viewing ray; NaN in fast mode) — built on first access;
     ``disparity`` is the :class:`MatchResult` on the rectified grid; ``rectification`` the
@@ -206,6 +209,12 @@ class StereoReconstructor:
     follow_row_offset : match along the offset rows anyway (for frame-to-frame noise floors with a
         doubtful calibration); the depth is then not metrologically valid.
     rectification : a precomputed rectification (else ``rectify_stereo(calib)``).
+    output_grid : "unrectified" (default) or "rectified". The grid of ``Reconstruction.depth``:
+        the unrectified left image grid (the disparity is sampled at each left pixel's rectified
+        position, exact bilinear weights), or the rectified left grid (no resampling: one
+        triangulation per rectified pixel, as ``cv2.reprojectImageTo3D`` does, but with the points
+        rotated into the left camera frame). Both are "depth on the left image grid"; the rectified
+        one is cheaper (fast mode) and its pixel (x, y) is the rectified position, not the camera's.
     **match_kw : passed to :func:`match` (e.g. ``step``, ``subset`` for precise mode).
     """
 
@@ -213,7 +222,7 @@ class StereoReconstructor:
                  max_disparity: float | None = None, depth_range_mm: tuple[float, float] | None = None,
                  search_px: float = 64.0, rectification: Rectification | None = None,
                  max_row_offset_px: float = 1.0, follow_row_offset: bool = False, check_every: int = 16,
-                 **match_kw):
+                 output_grid: str = "unrectified", **match_kw):
         if mode not in MODES:
             raise InputError("mode", f"unknown '{mode}' (use one of {', '.join(MODES)})")
         if not isinstance(calib, StereoCalibration):
@@ -227,6 +236,10 @@ class StereoReconstructor:
         if check_every < 1:
             raise InputError("check_every", f"must be ≥ 1, got {check_every}")
         self.check_every = int(check_every)
+        if output_grid not in OUTPUT_GRIDS:
+            raise InputError("output grid", f"unknown '{output_grid}' (use one of {', '.join(OUTPUT_GRIDS)})")
+        self.output_grid = output_grid
+        self._tri_rect = None
         self._calls = 0
         self._last_across = 0.0
         self._matcher = None
@@ -348,12 +361,23 @@ class StereoReconstructor:
     def triangulate(self, res: MatchResult) -> Reconstruction:
         """Depth map on the unrectified left grid and point cloud (left camera frame) from ``res``."""
         sig = None if res.mode != "precise" else res.sigma_px  # only precise mode has σ
-        xyz, sigma_z, conf = self.tri.sample_and_triangulate(
-            self.mx, self.my, np.ascontiguousarray(res.disparity_px), np.ascontiguousarray(res.confidence),
-            None if sig is None else np.ascontiguousarray(sig))
+        if self.output_grid == "rectified":
+            if self._tri_rect is None:  # rectified pixel centres: built once per calibration
+                w, h = self.calib.image_size
+                xs, ys = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+                self._tri_rect = GridTriangulator(xs, ys, self.rect)
+            xyz, sigma_z = self._tri_rect(np.ascontiguousarray(res.disparity_px),
+                                          None if sig is None else np.ascontiguousarray(sig))
+            conf = res.confidence  # already 0 where invalid (match → _finalize)
+            frame = "left camera (rectified left grid)"
+        else:
+            xyz, sigma_z, conf = self.tri.sample_and_triangulate(
+                self.mx, self.my, np.ascontiguousarray(res.disparity_px), np.ascontiguousarray(res.confidence),
+                None if sig is None else np.ascontiguousarray(sig))
+            frame = "left camera (unrectified grid)"
         depth_mm = xyz[..., 2]
         depth = DepthMap(depth_mm=depth_mm, xyz_mm=xyz, sigma_mm=sigma_z, confidence=conf,
-                         meta={"mode": self.mode, "frame": "left camera (unrectified grid)"})
+                         meta={"mode": self.mode, "frame": frame, "grid": self.output_grid})
         mode, rect = self.mode, self.rect
 
         def make_cloud() -> PointCloud:

@@ -10,6 +10,7 @@ rejects textureless regions where SGBM would otherwise propagate an invented dis
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numba as nb
@@ -69,20 +70,38 @@ def match_sgbm(left: np.ndarray, right: np.ndarray, min_disparity: float, max_di
     l8, r8 = to_uint8_pair(left, right)
     if matcher is None:
         matcher = sgbm_matcher(min_disparity, max_disparity, block_size, three_way=three_way)
-    raw = matcher.compute(l8, r8)
-    d0 = matcher.getMinDisparity()
     win = texture_window or (2 * block_size + 1)
-    # SSSIG of the window from central differences (as in predicted_sigma_px), fused below
-    gx = cv2.Sobel(l8, cv2.CV_32F, 1, 0, ksize=1, scale=0.5, borderType=cv2.BORDER_REFLECT)
-    sssig = cv2.boxFilter(cv2.multiply(gx, gx), cv2.CV_32F, (win, win), normalize=False,
-                          borderType=cv2.BORDER_REFLECT)
+    # the texture test needs only the left image: it runs in a worker thread while SGBM computes
+    # (both are OpenCV calls that release the GIL), so it costs no wall time when a core is free
+    fut = _pool().submit(_texture, l8, win)
+    raw = matcher.compute(l8, r8)
+    sssig, k = fut.result()
+    d0 = matcher.getMinDisparity()
     disp = np.empty(raw.shape, np.float32)
     conf = np.empty(raw.shape, np.float32)
-    _finish(raw, d0 * 16, sssig, np.float32(np.sqrt(2.0) * noise_sigma(l8)), np.float32(max_sigma_px), disp, conf)
+    _finish(raw, d0 * 16, sssig, k, np.float32(max_sigma_px), disp, conf)
     return disp, conf
 
 
-@nb.njit(cache=True)
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(1, thread_name_prefix="strobostereo-texture")
+    return _POOL
+
+
+def _texture(l8: np.ndarray, win: int) -> tuple[np.ndarray, np.float32]:
+    """SSSIG of a ``win``² window from central differences (as in predicted_sigma_px) and √2·σ_n."""
+    gx = cv2.Sobel(l8, cv2.CV_32F, 1, 0, ksize=1, scale=0.5, borderType=cv2.BORDER_REFLECT)
+    sssig = cv2.boxFilter(cv2.multiply(gx, gx), cv2.CV_32F, (win, win), normalize=False,
+                          borderType=cv2.BORDER_REFLECT)
+    return sssig, np.float32(np.sqrt(2.0) * noise_sigma(l8))
+
+
+@nb.njit(cache=True, nogil=True)
 def _finish(raw, invalid_below, sssig, k, max_sigma, disp, conf):
     """One pass: d = raw/16, NaN where SGBM rejected (raw < minDisparity·16) or where the predicted
     σ_d = √2·σ_n/√SSSIG ≥ max_sigma (textureless); confidence = 1 − σ_d/max_sigma."""

@@ -102,3 +102,30 @@ def test_vertical_rig():
     assert ok.mean() > 0.2
     err = rec.depth.depth_mm[ok] - Z[ok]
     assert abs(np.median(err)) < 0.01 and np.std(err) < 0.05
+
+
+@pytest.mark.parametrize("mode", ["fast", "precise"])
+def test_rectified_output_grid(scene, mode):
+    """output_grid="rectified": points in the left camera frame on the true plane, like the default grid."""
+    cal, L, R, _ = scene
+    kw = dict(depth_range_mm=(250, 350), step=4) if mode == "precise" else dict(depth_range_mm=(250, 350))
+    unr = reconstruct(FramePair(L, R), cal, mode=mode, **kw)
+    rec = reconstruct(FramePair(L, R), cal, mode=mode, output_grid="rectified", **kw)
+    assert rec.depth.meta["grid"] == "rectified" and unr.depth.meta["grid"] == "unrectified"
+    assert rec.depth.xyz_mm.shape == (*L.shape, 3)
+    tol = 0.02 if mode == "precise" else 1.0  # mm, median |error| (SGBM error is bias-dominated)
+    for r in (unr, rec):
+        P = r.depth.xyz_mm[r.depth.valid]
+        assert P.shape[0] > 0.3 * L.size
+        assert np.median(np.abs(P[:, 2] - (300 + 0.05 * P[:, 0] - 0.03 * P[:, 1]))) < tol
+    # no resampling on the rectified grid: the disparity's validity is the depth's
+    np.testing.assert_array_equal(rec.depth.valid, rec.disparity.valid)
+    conf = rec.depth.confidence
+    assert np.all(conf[~rec.depth.valid] == 0)
+    if mode == "precise":
+        assert np.all(np.isfinite(rec.depth.sigma_mm[rec.depth.valid]))
+
+
+def test_bad_output_grid(scene):
+    with pytest.raises(InputError, match="output grid"):
+        StereoReconstructor(scene[0], "fast", output_grid="camera")
