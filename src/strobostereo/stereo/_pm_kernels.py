@@ -92,14 +92,18 @@ def _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, be
     wm1 = np.float32(W - 1)
     one = np.float32(1.0)
     cost = 0.0
-    k = 0
     nx = (2 * half) // step + 1
+    rc = half // step
     x_lo = x - half
     dd = np.float32(a * step)
-    for dy in range(-half, half + 1, step):
-        qy = y + dy
+    # rows from the centre outwards: the heaviest weights come first, so the early termination
+    # against ``best`` triggers sooner (the sum itself is the same)
+    for t in range(nx):
+        off = (t + 1) // 2
+        i = rc - off if t % 2 == 1 else rc + off
+        k = i * nx
+        qy = y + (i - rc) * step
         if qy < 0 or qy >= H:
-            k += nx
             continue
         d = np.float32(a * x_lo + b * qy + c)  # plane disparity at the row's first sample (eq. 1)
         rs = np.float32(0.0)
@@ -122,7 +126,6 @@ def _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, be
             dg = (abs(I0[qy, qx, 3] - (g * I1[qy, x0, 3] + f * I1[qy, x0 + 1, 3]))
                   + abs(I0[qy, qx, 4] - (g * I1[qy, x0, 4] + f * I1[qy, x0 + 1, 4])))
             rs += w * (ial * min(dc, tc) + al * min(dg, tg))  # eq. 5, truncated
-        k += nx
         cost += rs
         if cost >= best:
             return cost
@@ -173,6 +176,122 @@ def eval_costs(I0, I1, lut, planes, costs, half, step, alpha, tau_c, tau_g):
                                       half, step, alpha, tau_c, tau_g, np.inf)
 
 
+@njit(cache=True)
+def _update_pixel(I0, I1, lut, planes, costs, other_planes, y, x, offs, key_it, seed, view, half, step, alpha,
+                  tau_c, tau_g, d_min, d_max, cmin, use_view, dz_min, dz_start, dn_start, wbuf):
+    """Spatial propagation, view propagation and plane refinement of one pixel (PMS §2.2).
+
+    ``offs`` (n, 2) holds the (dy, dx) of the neighbours whose planes are tested; they must not be
+    written concurrently (the schedules below guarantee it).
+    """
+    H, W = I0.shape[0], I0.shape[1]
+    _weights(I0, lut, y, x, half, step, wbuf)
+    ba, bb, bc = planes[y, x, 0], planes[y, x, 1], planes[y, x, 2]
+    best = costs[y, x]
+    # --- spatial propagation (PMS §2.2)
+    for k in range(offs.shape[0]):
+        ny = y + offs[k, 0]
+        nx = x + offs[k, 1]
+        if nx < 0 or nx >= W or ny < 0 or ny >= H:
+            continue
+        a, b, c = planes[ny, nx, 0], planes[ny, nx, 1], planes[ny, nx, 2]
+        if a == ba and b == bb and c == bc:
+            continue  # converged neighbours often share p's plane: nothing to test
+        z = a * x + b * y + c
+        if z < d_min or z > d_max:
+            continue
+        cc = _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, best)
+        if cc < best:
+            best, ba, bb, bc = cc, a, b, c
+    # --- view propagation (PMS §2.2): other-view pixels whose plane maps onto p
+    if use_view:
+        xt = W - 1 - x  # p's column in the other (mirrored) view's frame
+        lo = xt + int(np.floor(d_min))
+        hi = xt + int(np.ceil(d_max)) + 1
+        if lo < 0:
+            lo = 0
+        if hi > W - 1:
+            hi = W - 1
+        for xu in range(lo, hi + 1):
+            ua, ub, uc = other_planes[y, xu, 0], other_planes[y, xu, 1], other_planes[y, xu, 2]
+            du = ua * xu + ub * y + uc
+            if int(np.floor(xu - du + 0.5)) != xt:
+                continue
+            a, b, c = _to_other_view(ua, ub, uc, W)
+            z = a * x + b * y + c
+            if z < d_min or z > d_max:
+                continue
+            cc = _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, best)
+            if cc < best:
+                best, ba, bb, bc = cc, a, b, c
+    # --- plane refinement (PMS §2.2): Δz from maxdisp/2, Δn from 1, both halved until Δz < dz_min
+    st = _key(seed, view, key_it, y, x)
+    dz = 0.5 * (d_max - d_min) if dz_start <= 0.0 else dz_start
+    dn = 1.0 if dz_start <= 0.0 else dn_start
+    while dz >= dz_min:
+        z0 = ba * x + bb * y + bc
+        nrm = np.sqrt(ba * ba + bb * bb + 1.0)
+        nx0, ny0, nz0 = -ba / nrm, -bb / nrm, 1.0 / nrm
+        u, st = _uniform(st)
+        z = z0 + (2.0 * u - 1.0) * dz
+        u, st = _uniform(st)
+        nxv = nx0 + (2.0 * u - 1.0) * dn
+        u, st = _uniform(st)
+        nyv = ny0 + (2.0 * u - 1.0) * dn
+        u, st = _uniform(st)
+        nzv = nz0 + (2.0 * u - 1.0) * dn
+        dz *= 0.5
+        dn *= 0.5
+        nn = np.sqrt(nxv * nxv + nyv * nyv + nzv * nzv)
+        if nn < 1e-9 or z < d_min or z > d_max:
+            continue
+        nzv /= nn
+        if nzv < cmin:
+            continue
+        a = -(nxv / nn) / nzv
+        b = -(nyv / nn) / nzv
+        c = z - a * x - b * y
+        cc = _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, best)
+        if cc < best:
+            best, ba, bb, bc = cc, a, b, c
+    planes[y, x, 0] = ba
+    planes[y, x, 1] = bb
+    planes[y, x, 2] = bc
+    costs[y, x] = best
+
+
+@njit(cache=True, parallel=True)
+def sweep_scan(I0, I1, lut, planes, costs, other_planes, it, seed, view, half, step, alpha, tau_c, tau_g,
+               d_min, d_max, max_slant, use_view, dz_min, dz_start, dn_start):
+    """One PMS iteration of one view in the paper's serial scan order (PMS §2.2).
+
+    Even ``it``: top-left to bottom-right, testing the left and upper neighbours; odd ``it``:
+    bottom-right to top-left with the right and lower ones. A pixel then sees its neighbours'
+    planes *of this sweep*, so a good plane can travel across the whole image in one iteration.
+    The serial scan is run as a wavefront: the pixels of one anti-diagonal x + y = k depend only
+    on diagonal k ∓ 1, so each diagonal runs in parallel and the result equals the serial scan
+    (and does not depend on the thread count).
+    """
+    H, W = I0.shape[0], I0.shape[1]
+    nw = ((2 * half) // step + 1) ** 2
+    cmin = np.cos(max_slant)
+    fwd = it % 2 == 0
+    offs = np.empty((2, 2), np.int64)
+    sgn = -1 if fwd else 1
+    offs[0, 0], offs[0, 1] = 0, sgn
+    offs[1, 0], offs[1, 1] = sgn, 0
+    bufs = np.empty((H, nw), np.float32)  # one per row: a diagonal holds each row at most once
+    for kk in range(H + W - 1):
+        k = kk if fwd else H + W - 2 - kk
+        y0 = max(0, k - (W - 1))
+        y1 = min(H - 1, k)
+        for y in prange(y0, y1 + 1):
+            wbuf = bufs[y]
+            _update_pixel(I0, I1, lut, planes, costs, other_planes, y, k - y, offs, 2 * it, seed, view, half,
+                          step, alpha, tau_c, tau_g, d_min, d_max, cmin, use_view, dz_min, dz_start, dn_start,
+                          wbuf)
+
+
 @njit(cache=True, parallel=True)
 def sweep(I0, I1, lut, planes, costs, other_planes, colour, it, seed, view, half, step, alpha, tau_c, tau_g,
           d_min, d_max, max_slant, use_view, dz_min, dists, dz_start, dn_start):
@@ -180,104 +299,28 @@ def sweep(I0, I1, lut, planes, costs, other_planes, colour, it, seed, view, half
 
     Pixels with ``(x + y) % 2 == colour`` are updated; their neighbours (the other colour) are
     read only, so rows run in parallel. Candidates: the 4 neighbours at each (odd) distance of
-    ``dists`` (PMS §2.2 spatial propagation; Gipuma's sparse red–black pattern is 1 and 5), the other view's
-    planes that land on p (PMS view propagation), then PMS §2.2 plane refinement with search
-    intervals halving from Δz = (d_max − d_min)/2, Δn = 1 down to Δz < ``dz_min``.
+    ``dists`` (Gipuma's sparse red–black pattern is 1 and 5), the other view's planes that land
+    on p (PMS view propagation), then PMS §2.2 plane refinement with search intervals halving
+    from Δz = (d_max − d_min)/2, Δn = 1 down to Δz < ``dz_min``.
     ``dz_start`` > 0 (with ``dn_start``) and an empty ``dists`` make it a local polish: refinement
     only, from a small interval, so no plane jumps to another surface.
     """
     H, W = I0.shape[0], I0.shape[1]
     nw = ((2 * half) // step + 1) ** 2
     cmin = np.cos(max_slant)
+    offs = np.empty((4 * dists.shape[0], 2), np.int64)
+    for k in range(offs.shape[0]):
+        dist = dists[k // 4]
+        j = k % 4
+        offs[k, 0] = 0 if j < 2 else (-dist if j == 2 else dist)
+        offs[k, 1] = (-dist if j == 0 else dist) if j < 2 else 0
     for y in prange(H):
         wbuf = np.empty(nw, dtype=np.float32)
         x_start = (colour + y) % 2
         for x in range(x_start, W, 2):
-            _weights(I0, lut, y, x, half, step, wbuf)
-            ba, bb, bc = planes[y, x, 0], planes[y, x, 1], planes[y, x, 2]
-            best = costs[y, x]
-            # --- spatial propagation (PMS §2.2)
-            for k in range(4 * dists.shape[0]):
-                dist = dists[k // 4]
-                j = k % 4
-                sy = 0
-                sx = 0
-                if j == 0:
-                    sx = -dist
-                elif j == 1:
-                    sx = dist
-                elif j == 2:
-                    sy = -dist
-                else:
-                    sy = dist
-                ny = y + sy
-                nx = x + sx
-                if nx < 0 or nx >= W or ny < 0 or ny >= H:
-                    continue
-                a, b, c = planes[ny, nx, 0], planes[ny, nx, 1], planes[ny, nx, 2]
-                if a == ba and b == bb and c == bc:
-                    continue  # converged neighbours often share p's plane: nothing to test
-                z = a * x + b * y + c
-                if z < d_min or z > d_max:
-                    continue
-                cc = _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, best)
-                if cc < best:
-                    best, ba, bb, bc = cc, a, b, c
-            # --- view propagation (PMS §2.2): other-view pixels whose plane maps onto p
-            if use_view:
-                xt = W - 1 - x  # p's column in the other (mirrored) view's frame
-                lo = xt + int(np.floor(d_min))
-                hi = xt + int(np.ceil(d_max)) + 1
-                if lo < 0:
-                    lo = 0
-                if hi > W - 1:
-                    hi = W - 1
-                for xu in range(lo, hi + 1):
-                    ua, ub, uc = other_planes[y, xu, 0], other_planes[y, xu, 1], other_planes[y, xu, 2]
-                    du = ua * xu + ub * y + uc
-                    if int(np.floor(xu - du + 0.5)) != xt:
-                        continue
-                    a, b, c = _to_other_view(ua, ub, uc, W)
-                    z = a * x + b * y + c
-                    if z < d_min or z > d_max:
-                        continue
-                    cc = _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, best)
-                    if cc < best:
-                        best, ba, bb, bc = cc, a, b, c
-            # --- plane refinement (PMS §2.2)
-            st = _key(seed, view, it * 2 + colour, y, x)
-            dz = 0.5 * (d_max - d_min) if dz_start <= 0.0 else dz_start
-            dn = 1.0 if dz_start <= 0.0 else dn_start
-            while dz >= dz_min:
-                z0 = ba * x + bb * y + bc
-                nrm = np.sqrt(ba * ba + bb * bb + 1.0)
-                nx0, ny0, nz0 = -ba / nrm, -bb / nrm, 1.0 / nrm
-                u, st = _uniform(st)
-                z = z0 + (2.0 * u - 1.0) * dz
-                u, st = _uniform(st)
-                nxv = nx0 + (2.0 * u - 1.0) * dn
-                u, st = _uniform(st)
-                nyv = ny0 + (2.0 * u - 1.0) * dn
-                u, st = _uniform(st)
-                nzv = nz0 + (2.0 * u - 1.0) * dn
-                dz *= 0.5
-                dn *= 0.5
-                nn = np.sqrt(nxv * nxv + nyv * nyv + nzv * nzv)
-                if nn < 1e-9 or z < d_min or z > d_max:
-                    continue
-                nzv /= nn
-                if nzv < cmin:
-                    continue
-                a = -(nxv / nn) / nzv
-                b = -(nyv / nn) / nzv
-                c = z - a * x - b * y
-                cc = _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, best)
-                if cc < best:
-                    best, ba, bb, bc = cc, a, b, c
-            planes[y, x, 0] = ba
-            planes[y, x, 1] = bb
-            planes[y, x, 2] = bc
-            costs[y, x] = best
+            _update_pixel(I0, I1, lut, planes, costs, other_planes, y, x, offs, it * 2 + colour, seed, view,
+                          half, step, alpha, tau_c, tau_g, d_min, d_max, cmin, use_view, dz_min, dz_start,
+                          dn_start, wbuf)
 
 
 @njit(cache=True, parallel=True)

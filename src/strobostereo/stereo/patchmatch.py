@@ -54,23 +54,21 @@ def _prepare(name: str, img) -> np.ndarray:
 
 
 def _gradient_x(img3: np.ndarray) -> np.ndarray:
-    # PMS eq. 5 uses the grey-value gradient; central difference along x (the epipolar direction).
+    # PMS eq. 5: grey-value gradient. The paper gives no operator, so ∂I/∂x is estimated by the
+    # plain central difference (I(x+1) − I(x−1))/2 in grey levels per px (numpy.gradient), which
+    # keeps τ_grad = 2 in the same grey-level units as τ_col.
     g = img3.mean(axis=2)
-    gx = np.zeros_like(g)
-    gx[:, 1:-1] = g[:, 2:] - g[:, :-2]  # unnormalised [−1 0 1]: the paper leaves the scale open
-    return gx
+    return np.gradient(g, axis=1).astype(np.float32)
 
 
 def _gradient_y(img3: np.ndarray) -> np.ndarray:
     g = img3.mean(axis=2)
-    gy = np.zeros_like(g)
-    gy[1:-1, :] = g[2:, :] - g[:-2, :]
-    return gy
+    return np.gradient(g, axis=0).astype(np.float32)
 
 
-def _stack(img3: np.ndarray) -> np.ndarray:
+def _stack(img3: np.ndarray, grad_scale: float = 1.0) -> np.ndarray:
     # channels: colour ×3, ∂I/∂x, ∂I/∂y (‖∇I_q − ∇I'_q'‖₁ of PMS eq. 5); padded to 8 for alignment
-    gx, gy = _gradient_x(img3), _gradient_y(img3)
+    gx, gy = _gradient_x(img3) * grad_scale, _gradient_y(img3) * grad_scale
     z = np.zeros_like(gx)
     return np.ascontiguousarray(np.stack([img3[..., 0], img3[..., 1], img3[..., 2], gx, gy, z, z, z], axis=2),
                                 dtype=np.float32)
@@ -100,12 +98,13 @@ def _pad(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate([a, a[:, -1:]], axis=1))
 
 
-def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 35, window_step: int = 3,
-                     iterations: int = 1, coarse_step: int = 4, coarse_iterations: int = 0,
-                     gamma: float = 10.0, alpha: float = 0.9, tau_col: float = 10.0,
-                     tau_grad: float = 2.0, lr_tol_px: float = 1.0, max_slant_deg: float = 75.0,
-                     refine_min_px: float = 0.1, view_propagation: bool = True, fill: bool = True,
-                     neighbour_distances=(1, 5), init: str = "sgbm", median_px: int = 3, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 35, window_step: int = 2,
+                     iterations: int = 3, propagation: str = "scan", coarse_step: int = 4,
+                     coarse_iterations: int = 0, gamma: float = 10.0, alpha: float = 0.9,
+                     tau_col: float = 10.0, tau_grad: float = 2.0, grad_scale: float = 1.0, lr_tol_px: float = 1.0,
+                     max_slant_deg: float = 75.0, refine_min_px: float = 0.1, view_propagation: bool = True,
+                     fill: bool = True, neighbour_distances=(1, 5), init: str = "random", median_px: int = 1,
+                     seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Left-view disparity of a rectified pair by PatchMatch Stereo (Bleyer et al., BMVC 2011).
 
     Parameters
@@ -164,6 +163,10 @@ def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 3
                          f"{R.shape[1]}×{R.shape[0]} px")
     if not (np.isfinite(d_min) and np.isfinite(d_max)) or d_max <= d_min:
         raise InputError("disparity range", f"need finite d_min < d_max, got [{d_min}, {d_max}]")
+    if propagation not in ("scan", "red-black"):
+        raise InputError("propagation", f"must be 'scan' or 'red-black', got {propagation!r}")
+    if not (np.isfinite(grad_scale) and grad_scale > 0):
+        raise InputError("grad_scale", f"must be a positive number, got {grad_scale}")
     if init not in ("sgbm", "random"):
         raise InputError("init", f"must be 'sgbm' or 'random', got {init!r}")
     nd = np.asarray(neighbour_distances)
@@ -181,11 +184,13 @@ def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 3
     # one common linear map onto 0..255 (keeps the photometric relation between the views)
     L, R = _to_8bit_scale(L, R, np.asarray(left).dtype, np.asarray(right).dtype)
     H, W = L.shape[:2]
-    half = window // 2
     step = int(window_step)
+    # sample offsets 0, ±step, … that fit in the window: symmetric about p and including p itself
+    half = (window // 2) // step * step
     # reference view 0 = left, other = right; view 1 = mirrored right, other = mirrored left
-    I = [_stack(L), _stack(R[:, ::-1].copy())]
-    O = [_pad(_stack(R)), _pad(_stack(L[:, ::-1].copy()))]
+    gs = float(grad_scale)
+    I = [_stack(L, gs), _stack(R[:, ::-1].copy(), gs)]
+    O = [_pad(_stack(R, gs)), _pad(_stack(L[:, ::-1].copy(), gs))]
     lut = np.exp(-np.arange(3 * 256 + 1, dtype=np.float64) / gamma).astype(np.float32)  # PMS eq. 3
     dmin, dmax = float(d_min), float(d_max)
     slant = np.deg2rad(max_slant_deg)
@@ -211,7 +216,12 @@ def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 3
             for v in range(2):  # stored costs must be of the current sampling
                 K.eval_costs(I[v], O[v], lut, planes[v], costs[v], half, st, alpha, tau_col, tau_grad)
             cur = st
-        for v in range(2):
+        for v in range(2):  # PMS: each iteration processes the left view, then the right one
+            if propagation == "scan":
+                K.sweep_scan(I[v], O[v], lut, planes[v], costs[v], planes[1 - v], it, int(seed), v, half, st,
+                             alpha, tau_col, tau_grad, dmin, dmax, slant, bool(view_propagation),
+                             float(refine_min_px), 0.0, 1.0)
+                continue
             for colour in (0, 1):
                 K.sweep(I[v], O[v], lut, planes[v], costs[v], planes[1 - v], colour, it, int(seed), v, half,
                         st, alpha, tau_col, tau_grad, dmin, dmax, slant, bool(view_propagation),
