@@ -24,7 +24,6 @@ ZNCC order into points whose seed was missing or converged poorly.
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 
@@ -440,11 +439,30 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
     Rres = np.zeros((ny * nx, 4))
     Rres[:, 0] = -1.0
     Rres[:, 1] = np.nan
-    if idx.size:
-        p1, r1 = icgn_points(fl_masked, gx, gy, coef_r, bad, GX.ravel()[idx].astype(np.int64),
-                             GY.ravel()[idx].astype(np.int64), p_init[idx], M, max_iter, tol)
-        P[idx] = p1
-        Rres[idx] = r1
+    gxf, gyf = GX.ravel().astype(np.int64), GY.ravel().astype(np.int64)
+
+    def run(k, p0):
+        if k.size:
+            P[k], Rres[k] = icgn_points(fl_masked, gx, gy, coef_r, bad, gxf[k], gyf[k], p0, M, max_iter, tol)
+
+    # two parallel passes: every other point of every other row from the SGBM seed (±0.5 px, ≈ 3.3
+    # iterations), then the rest from their best converged neighbour of the first pass, whose warp
+    # moved by the grid offset is within ~0.01 px (≈ 2.3 iterations). Both converge to the same
+    # ZNSSD minimum within ``tol``; a neighbour seed that disagrees with the SGBM seed by more than
+    # 2 px (a step edge between the two points) is not used.
+    gi, gj = np.divmod(np.arange(ny * nx), nx)
+    coarse = (gi % 2 == 0) & (gj % 2 == 0)
+    run(idx[coarse[idx]], p_init[idx[coarse[idx]]])
+    fine = np.zeros(ny * nx, bool)
+    fine[idx[~coarse[idx]]] = True
+    good1 = coarse & (Rres[:, 3] > 0) & (Rres[:, 0] >= min_zncc) & (Rres[:, 1] <= max_sigma_px)
+    k, src, best = _best_neighbour(np.where(good1, Rres[:, 0], -np.inf).reshape(ny, nx), fine.reshape(ny, nx),
+                                   _NEIGHBOURS + ((-1, -1), (-1, 1), (1, -1), (1, 1)))
+    p0 = p_init[k].copy()
+    ext = _extrapolate(P, src, GX, GY, k) if k.size else p0
+    use = np.isfinite(best) & (np.abs(ext[:, 0] - p0[:, 0]) <= 2.0)
+    p0[use] = ext[use]
+    run(k, p0)
     n_prop = _propagate(P, Rres, GX, GY, fl_masked, gx, gy, coef_r, bad, M, max_iter, tol, min_zncc, max_sigma_px,
                         textured)
     zncc = Rres[:, 0].reshape(ny, nx)
@@ -511,45 +529,79 @@ def bilinear_sample(g, mx, my):
     return out
 
 
-def _propagate(P, Rres, GX, GY, f, gx, gy, coef, bad, M, max_iter, tol, min_zncc, max_sigma_px, textured) -> int:
-    """Reliability-guided propagation (Pan 2009): pop the best point, refine its 4-neighbours from it.
+_NEIGHBOURS = ((-1, 0), (1, 0), (0, -1), (0, 1))
 
-    A textured neighbour is (re)computed when it has no result, or a worse ZNCC than ``min_zncc``;
-    its initial guess is the popped point's warp moved by the grid offset (first-order
-    extrapolation), so few iterations are needed (at most 10 here). Each point is tried from at
-    most 2 neighbours. Returns the number of points changed.
+
+def _best_neighbour(score: np.ndarray, cand: np.ndarray, offsets) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each True cell of ``cand`` the neighbour (among ``offsets``) with the highest ``score``.
+
+    ``score`` is −inf where a neighbour may not be used. Returns flat candidate indices, flat
+    neighbour indices and the neighbour's score (−inf: no usable neighbour).
+    """
+    ny, nx = score.shape
+    ci, cj = np.nonzero(cand)
+    best = np.full(ci.size, -np.inf)
+    nb_i = ci.copy()
+    nb_j = cj.copy()
+    for di, dj in offsets:
+        ii, jj = ci + di, cj + dj
+        inside = (ii >= 0) & (jj >= 0) & (ii < ny) & (jj < nx)
+        sc = np.full(ci.size, -np.inf)
+        sc[inside] = score[ii[inside], jj[inside]]
+        better = sc > best
+        best = np.where(better, sc, best)
+        nb_i = np.where(better, ii, nb_i)
+        nb_j = np.where(better, jj, nb_j)
+    return ci * nx + cj, nb_i * nx + nb_j, best
+
+
+def _extrapolate(P: np.ndarray, src: np.ndarray, GX: np.ndarray, GY: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """First-order warp of the points ``src`` moved to the grid points ``dst`` (flat indices)."""
+    p0 = P[src].copy()
+    ddx = (GX.ravel()[dst] - GX.ravel()[src]).astype(np.float64)
+    ddy = (GY.ravel()[dst] - GY.ravel()[src]).astype(np.float64)
+    p0[:, 0] += p0[:, 1] * ddx + p0[:, 2] * ddy
+    p0[:, 3] += p0[:, 4] * ddx + p0[:, 5] * ddy
+    return p0
+
+
+def _propagate(P, Rres, GX, GY, f, gx, gy, coef, bad, M, max_iter, tol, min_zncc, max_sigma_px, textured) -> int:
+    """Reliability-guided propagation (Pan 2009), grown as parallel fronts.
+
+    Each round, every textured point that has no good result yet (none, or ZNCC below
+    ``min_zncc`` / σ above ``max_sigma_px``) and touches a point that became good in the previous
+    round is recomputed from its best such neighbour (highest ZNCC, as in Pan's priority order):
+    the neighbour's warp moved by the grid offset (first-order extrapolation), ≤ 10 iterations.
+    All points of a round run in parallel (:func:`icgn_points`); a point is tried at most twice.
+    A new result is kept when it improves the point's ZNCC. Returns the number of points changed.
     """
     ny, nx = GX.shape
     good = (Rres[:, 3] > 0) & (Rres[:, 0] >= min_zncc) & (Rres[:, 1] <= max_sigma_px)
     if good.all() or not good.any():
         return 0
     tries = np.zeros(ny * nx, np.int8)
-    heap = [(-Rres[k, 0], int(k)) for k in np.flatnonzero(good)]
-    heapq.heapify(heap)
     done = good.copy()
+    front = good.copy()
+    gxf, gyf = GX.ravel().astype(np.int64), GY.ravel().astype(np.int64)
     changed = 0
-    while heap:
-        _, k = heapq.heappop(heap)
-        i, j = divmod(k, nx)
-        for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-            ii, jj = i + di, j + dj
-            if ii < 0 or jj < 0 or ii >= ny or jj >= nx:
-                continue
-            kk = ii * nx + jj
-            if done[kk] or tries[kk] >= 2 or not textured[kk]:
-                continue
-            tries[kk] += 1
-            ddx = float(GX[ii, jj] - GX[i, j])
-            ddy = float(GY[ii, jj] - GY[i, j])
-            p0 = P[k].copy()
-            p0[0] += p0[1] * ddx + p0[2] * ddy
-            p0[3] += p0[4] * ddx + p0[5] * ddy
-            p, r = icgn_single(f, gx, gy, coef, bad, int(GX[ii, jj]), int(GY[ii, jj]), p0, M, min(max_iter, 10), tol)
-            if r[3] > 0 and r[0] > Rres[kk, 0]:
-                P[kk] = p
-                Rres[kk] = r
-                changed += 1
-                if r[0] >= min_zncc and r[1] <= max_sigma_px:
-                    done[kk] = True
-                    heapq.heappush(heap, (-r[0], kk))
+    while front.any():
+        score = np.where(front, Rres[:, 0], -np.inf).reshape(ny, nx)
+        cand = (~done & textured & (tries < 2)).reshape(ny, nx)
+        k, src, best = _best_neighbour(score, cand, _NEIGHBOURS)
+        use = np.isfinite(best)
+        k, src = k[use], src[use]
+        if k.size == 0:
+            break
+        tries[k] += 1
+        p1, r1 = icgn_points(f, gx, gy, coef, bad, gxf[k], gyf[k], _extrapolate(P, src, GX, GY, k), M,
+                             min(max_iter, 10), tol)
+        better = (r1[:, 3] > 0) & (r1[:, 0] > Rres[k, 0])
+        kb = k[better]
+        P[kb] = p1[better]
+        Rres[kb] = r1[better]
+        changed += int(kb.size)
+        now_good = better & (r1[:, 0] >= min_zncc) & (r1[:, 1] <= max_sigma_px)
+        front = np.zeros(ny * nx, bool)
+        front[k[now_good]] = True
+        done |= front
     return changed

@@ -101,3 +101,25 @@ def test_precise_meets_issue_targets_on_dic_speckle_with_sensor_noise():
     assert abs(np.mean(e)) <= 0.002
     assert max(abs(np.mean(x)) for x in errs) <= 0.002
     assert np.sqrt(np.mean(np.concatenate(errs_sgbm) ** 2)) > 10 * np.sqrt(np.mean(e**2))
+
+
+def test_precise_propagation_fills_points_without_seed():
+    """Points whose SGBM seed is missing are grown from their neighbours (parallel fronts) and agree
+    with the points computed from seeds; the coarse→fine seeding does not change the result."""
+    from strobostereo.stereo.dic import match_dic
+    from strobostereo.stereo.tests._synth import shifted_pair
+
+    L, R = shifted_pair((160, 200), 10.37, seed=3)[:2]
+    seed = np.full(L.shape, 10.0)
+    seed[:, :90] = np.nan  # no seed in the left part: only propagation can reach it
+    out = match_dic(L, R, 0, 32, subset=21, step=4, seed=seed)
+    full = match_dic(L, R, 0, 32, subset=21, step=4, seed=np.full(L.shape, 10.0))
+    ok, ok_full = np.isfinite(out.grid_disparity_px), np.isfinite(full.grid_disparity_px)
+    left = out.grid_x < 90
+    assert out.n_propagated > 0
+    # the unseeded part is as complete as with seeds (its first columns see outside the right view)
+    assert ok_full[:, left].mean() > 0.5
+    assert ok[:, left].sum() >= 0.98 * ok_full[:, left].sum()
+    assert np.abs(out.grid_disparity_px[ok] - 10.37).max() < 0.05
+    both = ok & ok_full
+    np.testing.assert_allclose(out.grid_disparity_px[both], full.grid_disparity_px[both], atol=1e-3)
