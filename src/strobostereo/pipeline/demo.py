@@ -373,7 +373,7 @@ def run_demo(out_dir: str | os.PathLike, *, scene: str = "discs", scale: float =
     if any(not f["calibration_fits_images"] for f in per_frame):
         notes.append("the calibration from step 1 does not rectify some frames (row offset ≥ 1 px): depths are suspect")
 
-    measurements = _aggregate(scene, per_frame)
+    measurements = _aggregate(scene, per_frame, sc.truth)
     for m in measurements:
         if not m.get("frames_ok"):
             notes.append(f"{m['name']}: no frame gave a value")
@@ -414,28 +414,28 @@ def _stats(vals):
     return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else float("nan"), int(v.size)
 
 
-def _aggregate(scene: str, per_frame: list[dict]) -> list[dict]:
+def _aggregate(scene: str, per_frame: list[dict], truth: dict) -> list[dict]:
     """Mean over frames of each measured value, its frame-to-frame σ and the error vs truth.
 
     ``error_exact_calibration`` is the error the same frames give through the twin's exact
     calibration (the matching part of the error; ``error`` − it is the calibration's part).
     """
-    ours = _aggregate_one(scene, [f["analysis"] for f in per_frame])
-    ref = _aggregate_one(scene, [f["analysis_exact_calibration"] for f in per_frame])
+    ours = _aggregate_one(scene, [f["analysis"] for f in per_frame], truth)
+    ref = _aggregate_one(scene, [f["analysis_exact_calibration"] for f in per_frame], truth)
     for m, r in zip(ours, ref):
         m["error_exact_calibration"] = r["error"]
         m["measured_exact_calibration"] = r["measured"]
     return ours
 
 
-def _aggregate_one(scene: str, analyses: list[dict]) -> list[dict]:
+def _aggregate_one(scene: str, analyses: list[dict], truth: dict) -> list[dict]:
     ok = [a for a in analyses if a.get("ok")]
     out = []
     if scene == "discs":
-        n_pads = len(ok[0]["pads"]) if ok else 0
-        for k in range(n_pads):
+        # one row per true pad, measured or not (NaN and frames_ok = 0 when no frame measured it)
+        for k, pad in enumerate(truth["pads"]):
             mean, sd, n = _stats([a["pads"][k]["height_um"] for a in ok])
-            true = ok[0]["pads"][k]["height_true_um"]
+            true = 1e3 * pad["height_mm"]
             out.append({"name": f"pad {k} height", "unit": "µm", "measured": mean, "truth": true,
                         "error": mean - true, "frame_sigma": sd, "frames_ok": n})
         mean, sd, n = _stats([a["base_rms_um"] for a in ok])
@@ -443,7 +443,7 @@ def _aggregate_one(scene: str, analyses: list[dict]) -> list[dict]:
                     "error": None, "frame_sigma": sd, "frames_ok": n})
     else:
         mean, sd, n = _stats([a["radius_mm"] * 1e3 for a in ok])
-        true = ok[0]["radius_true_mm"] * 1e3 if ok else float("nan")
+        true = 1e3 * float(truth.get("mean_radius_mm", truth["radius_mm"]))
         out.append({"name": "LS cylinder radius", "unit": "µm", "measured": mean, "truth": true,
                     "error": mean - true, "frame_sigma": sd, "frames_ok": n})
         mean, sd, n = _stats([a["residual_rms_um"] for a in ok])
