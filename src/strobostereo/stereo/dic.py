@@ -154,7 +154,13 @@ def _chol_solve(L, b, x):
 
 @nb.njit(cache=True, fastmath=True)
 def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, p_out, res):
-    """Register the subset centred on integer (x0, y0); writes p_out and res = (zncc, σ_u, iters, ok)."""
+    """Register the subset centred on integer (x0, y0); writes p_out and res = (zncc, σ_u, iters, ok).
+
+    The steepest-descent images are J = (g_x, g_x·i, g_x·j, g_y, g_y·i, g_y·j) at subset offset
+    (i, j). They are never stored: every sum over J (Hessian, Σ J, Σ J·f, Σ J·g) is accumulated per
+    row over i with the weights 1, i (and i² for H) and then weighted by 1, j, j² per row, which is
+    the same sum with about half the arithmetic and a third of the memory traffic.
+    """
     n = 2 * M + 1
     N = n * n
     H_img, W_img = coef.shape
@@ -169,7 +175,7 @@ def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, 
     if x0 - M < 0 or y0 - M < 0 or x0 + M >= W_img or y0 + M >= H_img:
         return
     f = np.empty(N)
-    J = np.empty((N, _NP))
+    G = np.empty((N, 2))
     fm = 0.0
     idx = 0
     for j in range(-M, M + 1):
@@ -178,6 +184,8 @@ def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, 
             if not math.isfinite(v):
                 return
             f[idx] = v
+            G[idx, 0] = gx_img[y0 + j, x0 + i]
+            G[idx, 1] = gy_img[y0 + j, x0 + i]
             fm += v
             idx += 1
     fm /= N
@@ -188,40 +196,80 @@ def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, 
     if df2 <= 1e-12:
         return
     df = math.sqrt(df2)
-    H = np.zeros((_NP, _NP))
+    # T[c, m]: Σ g_c g_c' · w_m over the subset for the pairs c = (xx, xy, yy) and the weights
+    # w = (1, i, j, i², i·j, j²); SJ[a] = Σ J_a, Jf[a] = Σ J_a·f
+    T = np.zeros((3, 6))
+    SJ = np.zeros(_NP)
+    Jf = np.zeros(_NP)
     idx = 0
     for j in range(-M, M + 1):
+        s0xx = s1xx = s2xx = s0xy = s1xy = s2xy = s0yy = s1yy = s2yy = 0.0
+        ax = axi = ay = ayi = fx = fxi = fy = fyi = 0.0
         for i in range(-M, M + 1):
-            gx = gx_img[y0 + j, x0 + i]
-            gy = gy_img[y0 + j, x0 + i]
-            J[idx, 0] = gx
-            J[idx, 1] = gx * i
-            J[idx, 2] = gx * j
-            J[idx, 3] = gy
-            J[idx, 4] = gy * i
-            J[idx, 5] = gy * j
+            gx = G[idx, 0]
+            gy = G[idx, 1]
+            fv = f[idx]
+            xx = gx * gx
+            xy = gx * gy
+            yy = gy * gy
+            s0xx += xx
+            s1xx += xx * i
+            s2xx += xx * (i * i)
+            s0xy += xy
+            s1xy += xy * i
+            s2xy += xy * (i * i)
+            s0yy += yy
+            s1yy += yy * i
+            s2yy += yy * (i * i)
+            ax += gx
+            axi += gx * i
+            ay += gy
+            ayi += gy * i
+            fx += fv * gx
+            fxi += fv * gx * i
+            fy += fv * gy
+            fyi += fv * gy * i
             idx += 1
-    for k in range(N):  # one pass over the subset, lower triangle
-        for a in range(_NP):
-            ja = J[k, a]
-            for b in range(a + 1):
-                H[a, b] += ja * J[k, b]
+        for c, s0, s1, s2 in ((0, s0xx, s1xx, s2xx), (1, s0xy, s1xy, s2xy), (2, s0yy, s1yy, s2yy)):
+            T[c, 0] += s0
+            T[c, 1] += s1
+            T[c, 2] += j * s0
+            T[c, 3] += s2
+            T[c, 4] += j * s1
+            T[c, 5] += j * j * s0
+        SJ[0] += ax
+        SJ[1] += axi
+        SJ[2] += j * ax
+        SJ[3] += ay
+        SJ[4] += ayi
+        SJ[5] += j * ay
+        Jf[0] += fx
+        Jf[1] += fxi
+        Jf[2] += j * fx
+        Jf[3] += fy
+        Jf[4] += fyi
+        Jf[5] += j * fy
+    # H[a, b] = T[pair(c_a, c_b), combo(m_a, m_b)], a = 3·c + m (c: x/y gradient, m: weight 1/i/j)
+    H = np.empty((_NP, _NP))
     for a in range(_NP):
-        for b in range(a):
-            H[b, a] = H[a, b]
+        ca, ma = a // 3, a % 3
+        for b in range(_NP):
+            cb, mb = b // 3, b % 3
+            pc = ca + cb  # 0: xx, 1: xy, 2: yy
+            lo, hi = min(ma, mb), max(ma, mb)
+            if lo == 0:
+                cm = hi  # 1, i, j
+            elif lo == 1:
+                cm = 3 if hi == 1 else 4  # i², i·j
+            else:
+                cm = 5  # j²
+            H[a, b] = T[pc, cm]
     L = np.zeros((_NP, _NP))
     if not _chol6(H, L):
         return
     p = np.empty(_NP)
     for k in range(_NP):
         p[k] = p_in[k]
-    # reference-only sums used by the one-pass update
-    SJ = np.zeros(_NP)
-    Jf = np.zeros(_NP)
-    for k in range(N):
-        for a in range(_NP):
-            SJ[a] += J[k, a]
-            Jf[a] += J[k, a] * f[k]
     Jg = np.empty(_NP)
     sfg = 0.0
     bvec = np.empty(_NP)
@@ -250,14 +298,25 @@ def _icgn_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, 
         for j in range(-M, M + 1):
             xr = x0 + p[0] + a12 * j
             yr = y0 + p[3] + a22 * j
+            bx = bxi = by = byi = 0.0
             for i in range(-M, M + 1):
                 v = _bs_eval(coef, xr + a11 * i, yr + a21 * i)
                 sg += v
                 sgg += v * v
                 sfg += f[idx] * v
-                for a in range(_NP):
-                    Jg[a] += J[idx, a] * v
+                gxv = G[idx, 0] * v
+                gyv = G[idx, 1] * v
+                bx += gxv
+                bxi += gxv * i
+                by += gyv
+                byi += gyv * i
                 idx += 1
+            Jg[0] += bx
+            Jg[1] += bxi
+            Jg[2] += j * bx
+            Jg[3] += by
+            Jg[4] += byi
+            Jg[5] += j * by
         gm = sg / N
         dg2 = sgg - N * gm * gm
         if dg2 <= 1e-12 * max(sgg, 1e-300) or dg2 <= 0.0:
