@@ -101,7 +101,8 @@ def demo_cmd(
         return
     from strobostereo.pipeline import run_demo
 
-    labels = {"calibrate": "1/5 calibrating on rendered boards", "acquire": "3/5 acquiring (simulated devices)",
+    labels = {"calibrate": "1/5 calibrating on rendered boards", "calibration solve": "1/5 solving the calibration",
+              "acquire": "3/5 acquiring (simulated devices)",
               "reconstruct + analyse": "4/5 reconstructing + analysing", "report": "5/5 writing the report"}
     with progress(transient=False) as bar:
         tasks = {}

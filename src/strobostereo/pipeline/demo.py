@@ -119,7 +119,9 @@ def calibrate_on_twin(rig, n_views: int, seed: int = 0, on_progress: Progress | 
         dets.append(ViewDetection(f"board{i:02d}", detect_board(fr.pair.left, board), detect_board(fr.pair.right, board)))
         _tick(on_progress, "calibrate", i + 1, n_views)
     # the twin's lenses are Brown with k3 = 0: k3 is fixed, as a user would for a mild lens
+    _tick(on_progress, "calibration solve", 0, 1)
     res = calibrate(dets, rig.image_size, board, fix=FIX, source="rendered board views")
+    _tick(on_progress, "calibration solve", 1, 1)
     est, true = res.calibration, rig.calibration()
     dR = cv2.Rodrigues(est.R @ true.R.T)[0].ravel()
     check = {
@@ -172,6 +174,7 @@ def acquire_on_twin(run_dir: Path, scene: str, width_px: int, height_px: int, sc
     writer = RunWriter.create(run_dir, rig=cfg.model_dump(mode="json"), calibration=str(calibration_path),
                               plan=schedule.model_dump(mode="json"), overwrite=True)
     plan = plan_from_schedule(schedule)
+    _tick(on_progress, "acquire", 0, len(plan.flashes))
     devices = open_rig(cfg, seed=seed)
     try:
         report = acquire(writer, devices.controller, devices.cameras, plan,
@@ -354,6 +357,7 @@ def run_demo(out_dir: str | os.PathLike, *, scene: str = "discs", scale: float =
     world_to_left = base.calibration().meta["world_to_left"]
     per_frame, first = [], None
     pairs = list(iter_frames(run_dir))
+    _tick(on_progress, "reconstruct + analyse", 0, len(pairs))
     for i, pair in enumerate(pairs):
         rec = recon(pair)
         an = analyse(rec.cloud, sc.truth, world_to_left)
@@ -393,6 +397,7 @@ def run_demo(out_dir: str | os.PathLike, *, scene: str = "discs", scale: float =
         "timings_s": timings,
     }
     t = time.perf_counter()
+    _tick(on_progress, "report", 0, 1)
     from strobostereo.report.inspection import inspection_report
 
     report_path = inspection_report(out / "report.html", summary, schedule, cal_res, first, sc.truth)
