@@ -142,3 +142,13 @@ def test_choose_mode_falls_back_to_fast_with_a_note():
     mode, note = choose_mode("auto", 1.0, 360)
     assert mode == "fast" and "precise mode would take" in note
     assert choose_mode("precise", 1.0, 360) == ("precise", None)
+
+
+def test_boards_option_keeps_the_sample_board_calibration(tmp_path):
+    out = tmp_path / "b"
+    assert main(["demo", "--boards", "-o", str(out)]) == 0
+    cal = StereoCalibration.load(out / "calib.json")
+    assert cal.rms_px <= 0.445  # OpenCV's 13 pairs (shared/NOTES.md: 0.44 px stereo)
+    assert len(cal.views_used) >= 10
+    assert (out / "calib.html").stat().st_size > 50_000
+    assert not (out / "report.html").exists()
