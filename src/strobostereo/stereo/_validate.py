@@ -85,7 +85,7 @@ def predicted_sigma_px(img: np.ndarray, window: int, noise: float | None = None)
     a = np.asarray(img)
     f = a if a.dtype == np.uint8 else np.nan_to_num(a.astype(np.float32))
     gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=1, scale=0.5, borderType=cv2.BORDER_REFLECT)  # central diff
-    sssig = cv2.boxFilter(gx * gx, cv2.CV_32F, (window, window), normalize=False, borderType=cv2.BORDER_REFLECT)
+    sssig = cv2.sqrBoxFilter(gx, cv2.CV_32F, (window, window), normalize=False, borderType=cv2.BORDER_REFLECT)
     n = noise_sigma(img) if noise is None else noise
     with np.errstate(divide="ignore"):
         return (np.sqrt(2.0) * n / np.sqrt(np.maximum(sssig, 0.0))).astype(np.float32)

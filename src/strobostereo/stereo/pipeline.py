@@ -120,10 +120,14 @@ def match(left, right, min_disparity: float = 0.0, max_disparity: float = 64.0, 
         in_view = np.isfinite(gl) & np.isfinite(gr) if gl.dtype.kind == "f" else np.ones(gl.shape, bool)
 
     grid = {}
+    counts = None
     if mode == "fast":
-        from strobostereo.stereo.sgbm import match_sgbm
+        from strobostereo.stereo.sgbm import match_sgbm_in_view
 
-        disp, conf = match_sgbm(gl, gr, min_disparity, max_disparity, **kw)
+        # SGBM's finishing pass and the in-view/low-confidence pass below, fused (one pass)
+        disp, conf, n_low, n_view = match_sgbm_in_view(gl, gr, min_disparity, max_disparity, in_view,
+                                                       LOW_CONFIDENCE, **kw)
+        counts = (n_low, n_view)
         sigma = np.full(disp.shape, np.nan, np.float32)  # SGBM error is bias-dominated: no honest σ
     elif mode == "precise":
         from strobostereo.stereo.dic import match_dic
@@ -150,7 +154,10 @@ def match(left, right, min_disparity: float = 0.0, max_disparity: float = 64.0, 
                                                  and disp.flags.writeable and disp.flags.c_contiguous))
     conf = np.array(conf, np.float32, copy=not (isinstance(conf, np.ndarray) and conf.dtype == np.float32
                                                  and conf.flags.writeable and conf.flags.c_contiguous))
-    n_low, n_view = _finalize(disp, conf, np.ascontiguousarray(in_view), np.float32(LOW_CONFIDENCE))
+    if counts is None:
+        n_low, n_view = _finalize(disp, conf, np.ascontiguousarray(in_view), np.float32(LOW_CONFIDENCE))
+    else:
+        n_low, n_view = counts
     return MatchResult(
         disparity_px=disp, confidence=conf, sigma_px=sigma.astype(np.float32, copy=False),
         low_confidence_fraction=float(n_low) / n_view if n_view else 1.0, mode=mode,

@@ -67,22 +67,51 @@ def match_sgbm(left: np.ndarray, right: np.ndarray, min_disparity: float, max_di
     disparity_px : (H, W) float32, NaN invalid.
     confidence : (H, W) float32 in 0..1, texture-based: 1 − σ_pred/max_sigma_px (0 where invalid).
     """
+    raw, invalid_below, sssig, k = _raw_and_texture(left, right, min_disparity, max_disparity, block_size,
+                                                    texture_window, three_way, matcher)
+    disp = np.empty(raw.shape, np.float32)
+    conf = np.empty(raw.shape, np.float32)
+    _finish(raw, invalid_below, sssig, k, np.float32(max_sigma_px), disp, conf)
+    return disp, conf
+
+
+def _raw_and_texture(left, right, min_disparity, max_disparity, block_size, texture_window, three_way, matcher):
+    """SGBM's raw int16 output, the value below which it means "rejected" (minDisparity·16), the
+    window SSSIG and √2·σ_n of the texture test."""
     l8, r8 = to_uint8_pair(left, right)
     if matcher is None:
         matcher = sgbm_matcher(min_disparity, max_disparity, block_size, three_way=three_way)
     win = texture_window or (2 * block_size + 1)
     # the texture test needs only the left image: it runs in a worker thread while SGBM computes
     # (both are OpenCV calls that release the GIL), so it costs no wall time when a core is free
-    fut = _pool().submit(_texture, l8, win)
-    raw = matcher.compute(l8, r8)
-    sssig, k = fut.result()
-    d0 = matcher.getMinDisparity()
+    if OVERLAP_TEXTURE_TEST:
+        fut = _pool().submit(_texture, l8, win)
+        raw = matcher.compute(l8, r8)
+        sssig, k = fut.result()
+    else:
+        raw = matcher.compute(l8, r8)
+        sssig, k = _texture(l8, win)
+    return raw, matcher.getMinDisparity() * 16, sssig, k
+
+
+def match_sgbm_in_view(left, right, min_disparity, max_disparity, in_view, low_confidence, block_size=5,
+                       max_sigma_px=0.5, texture_window=None, three_way=True, matcher=None):
+    """:func:`match_sgbm` fused with the pipeline's finishing pass (one pass instead of two).
+
+    Also sets disparity NaN / confidence 0 outside ``in_view`` and returns
+    ``(disparity_px, confidence, n_low, n_view)``: in-view pixels that are invalid or below
+    ``low_confidence``, and all in-view pixels.
+    """
+    raw, invalid_below, sssig, k = _raw_and_texture(left, right, min_disparity, max_disparity, block_size,
+                                                    texture_window, three_way, matcher)
     disp = np.empty(raw.shape, np.float32)
     conf = np.empty(raw.shape, np.float32)
-    _finish(raw, d0 * 16, sssig, k, np.float32(max_sigma_px), disp, conf)
-    return disp, conf
+    n_low, n_view = _finish_in_view(raw, invalid_below, sssig, k, np.float32(max_sigma_px),
+                                    np.ascontiguousarray(in_view), np.float32(low_confidence), disp, conf)
+    return disp, conf, n_low, n_view
 
 
+OVERLAP_TEXTURE_TEST = True  # False: run the texture test after SGBM in the calling thread
 _POOL: ThreadPoolExecutor | None = None
 
 
@@ -96,8 +125,8 @@ def _pool() -> ThreadPoolExecutor:
 def _texture(l8: np.ndarray, win: int) -> tuple[np.ndarray, np.float32]:
     """SSSIG of a ``win``² window from central differences (as in predicted_sigma_px) and √2·σ_n."""
     gx = cv2.Sobel(l8, cv2.CV_32F, 1, 0, ksize=1, scale=0.5, borderType=cv2.BORDER_REFLECT)
-    sssig = cv2.boxFilter(cv2.multiply(gx, gx), cv2.CV_32F, (win, win), normalize=False,
-                          borderType=cv2.BORDER_REFLECT)
+    # Σ gx² over the window in one pass (sqrBoxFilter = boxFilter of the square, same values)
+    sssig = cv2.sqrBoxFilter(gx, cv2.CV_32F, (win, win), normalize=False, borderType=cv2.BORDER_REFLECT)
     return sssig, np.float32(np.sqrt(2.0) * noise_sigma(l8))
 
 
@@ -116,3 +145,31 @@ def _finish(raw, invalid_below, sssig, k, max_sigma, disp, conf):
             else:
                 disp[i, j] = raw[i, j] * np.float32(0.0625)
                 conf[i, j] = min(c, 1.0)
+
+
+@nb.njit(cache=True, nogil=True)
+def _finish_in_view(raw, invalid_below, sssig, k, max_sigma, in_view, low_conf, disp, conf):
+    """:func:`_finish`, plus NaN outside ``in_view`` and the low-confidence count of the pipeline."""
+    h, w = raw.shape
+    n_low = 0
+    n_view = 0
+    for i in range(h):
+        for j in range(w):
+            if not in_view[i, j]:
+                disp[i, j] = np.nan
+                conf[i, j] = 0.0
+                continue
+            n_view += 1
+            s = sssig[i, j]
+            c = 1.0 - (k / np.sqrt(s)) / max_sigma if s > 0 else 0.0
+            if raw[i, j] < invalid_below or c <= 0.0:
+                disp[i, j] = np.nan
+                conf[i, j] = 0.0
+                n_low += 1
+            else:
+                disp[i, j] = raw[i, j] * np.float32(0.0625)
+                cc = min(c, 1.0)
+                conf[i, j] = cc
+                if cc < low_conf:
+                    n_low += 1
+    return n_low, n_view

@@ -123,3 +123,20 @@ def test_precise_propagation_fills_points_without_seed():
     assert np.abs(out.grid_disparity_px[ok] - 10.37).max() < 0.05
     both = ok & ok_full
     np.testing.assert_allclose(out.grid_disparity_px[both], full.grid_disparity_px[both], atol=1e-3)
+
+
+def test_fast_fused_finish_equals_match_sgbm(pair):
+    """match(mode="fast") fuses SGBM's finishing pass with the in-view/low-confidence pass: same
+    disparities as match_sgbm, NaN outside the view, and the low-confidence share counted as defined."""
+    from strobostereo.stereo.sgbm import match_sgbm
+
+    L, R = pair[:2]
+    in_view = np.ones(L.shape, bool)
+    in_view[:, :30] = False
+    res = match(L, R, 0, 32, "fast", in_view=in_view)
+    d, c = match_sgbm(L, R, 0, 32)
+    np.testing.assert_array_equal(res.disparity_px[in_view], d[in_view])
+    assert np.all(np.isnan(res.disparity_px[~in_view])) and np.all(res.confidence[~in_view] == 0)
+    low = (~np.isfinite(d) | (c < 0.5))[in_view]
+    assert res.low_confidence_fraction == pytest.approx(low.mean())
+    assert 0 < res.low_confidence_fraction < 1
