@@ -134,19 +134,21 @@ def _calibration_section(chk) -> Section:
     rows = []
     for side in ("left", "right"):
         c = chk["cameras"][side]
+        z = (c["fx_px"] - c["fx_true_px"]) / c["fx_se_px"] if c["fx_se_px"] and c["fx_se_px"] > 0 else None
         rows.append([f"fx {side} (px)", _f(c["fx_px"], "{:.2f}"), _f(c["fx_true_px"], "{:.2f}"),
-                     _f(c["fx_error_pct"], "{:+.3f} %"), _f(c["fx_se_px"], "± {:.2f} px")])
-        rows.append([f"principal point {side}", "", "", _f(c["principal_point_error_px"], "{:.2f} px"), ""])
+                     _f(c["fx_error_pct"], "{:+.3f} %"), _f(c["fx_se_px"], "± {:.2f} px"), _f(z, "{:+.1f}")])
+        rows.append([f"principal point {side}", "", "", _f(c["principal_point_error_px"], "{:.2f} px"), "", ""])
     rows.append(["baseline (mm)", _f(chk["baseline_mm"], "{:.4f}"), _f(chk["baseline_true_mm"], "{:.4f}"),
-                 _f(chk["baseline_error_mm"], "{:+.4f} mm"), _f(chk["baseline_se_mm"], "± {:.4f} mm")])
-    rows.append(["rotation left→right", "", "", _f(chk["rotation_error_deg"], "{:.4f}°"), ""])
+                 _f(chk["baseline_error_mm"], "{:+.4f} mm"), _f(chk["baseline_se_mm"], "± {:.4f} mm"),
+                 _f(chk["baseline_error_mm"] / chk["baseline_se_mm"] if chk["baseline_se_mm"] else None, "{:+.1f}")])
+    rows.append(["rotation left→right", "", "", _f(chk["rotation_error_deg"], "{:.4f}°"), "", ""])
     b = chk["board"]
     text = (f"Our calibration from {chk['views_used']} of {chk['views']} rendered chessboard views "
             f"({b['pattern'][0]}×{b['pattern'][1]} inner corners, {b['square_mm']} mm squares), reprojection RMS "
             f"{chk['rms_px']:.3f} px, against the twin's exact calibration. Reconstruction uses this estimated "
-            "calibration, not the exact one.")
+            "calibration, not the exact one. |error / σ| ≲ 2 means the stated uncertainty is honest.")
     return Section("1. Calibration check", text=text,
-                   table=Table(["parameter", "ours", "exact", "error", "1-σ (ours)"], rows))
+                   table=Table(["parameter", "ours", "exact", "error", "1-σ (ours)", "error / σ"], rows))
 
 
 def _plan_section(plan) -> Section:
@@ -180,15 +182,20 @@ def _frames_section(frames, scene) -> Section:
                         "– in fast mode). Red rows: analysis failed or the calibration does not rectify the frame.")
 
 
+MEASUREMENT_HEADER = ["quantity (µm)", "measured (mean over frames)", "truth", "error", "σ frame to frame", "frames",
+                      "error with the exact calibration (reference)"]
+
+
 def _measurement_rows(ms):
     return [[m["name"], _f(m["measured"], "{:.2f}"), _f(m["truth"], "{:.2f}"), _f(m["error"], "{:+.2f}"),
-             _f(m["frame_sigma"], "{:.2f}"), m["frames_ok"]] for m in ms]
+             _f(m["frame_sigma"], "{:.2f}"), m["frames_ok"], _f(m.get("error_exact_calibration"), "{:+.2f}")] for m in ms]
 
 
 def inspection_sections(summary: dict, cal_result=None, first=None, truth: dict | None = None) -> list[Section]:
     s = summary["settings"]
     scene = s["scene"]
-    head = _ENV.get_template("inspection.html.j2").render(summary=summary, rows=_measurement_rows(summary["measurements"]))
+    head = _ENV.get_template("inspection.html.j2").render(summary=summary, header=MEASUREMENT_HEADER,
+                                                          rows=_measurement_rows(summary["measurements"]))
     secs = [Section("Result", html=head), _calibration_section(summary["calibration_check"]),
             _plan_section(summary["plan"])]
     acq = summary["acquisition"]
@@ -205,9 +212,10 @@ def inspection_sections(summary: dict, cal_result=None, first=None, truth: dict 
             figs.append(figure(fig_disc_profile(an, truth), "Frame 0: measured points in a band across the discs, and the true steps."))
         elif an.get("ok") and scene == "gauge-pin":
             figs.append(figure(fig_pin_residuals(an), "Frame 0: radial residuals of the least-squares cylinder on the visible arc."))
-    secs.append(Section("5. Measured values vs ground truth", table=Table(
-        ["quantity (µm)", "measured (mean over frames)", "truth", "error", "σ frame to frame", "frames"],
-        _measurement_rows(summary["measurements"])), figures=figs))
+    secs.append(Section("5. Measured values vs ground truth", table=Table(MEASUREMENT_HEADER, _measurement_rows(summary["measurements"])),
+                        text="The reference column reconstructs the same frames with the twin's exact calibration: "
+                             "it is the matching part of the error; the rest is what our calibration adds.",
+                        figures=figs))
     t = summary["timings_s"]
     secs.append(Section("Timings and settings", text=" · ".join(f"{k} {v:.1f} s" for k, v in t.items()) +
                         f" · scale {s['scale']:g} ({s['image_size_px'][0]}×{s['image_size_px'][1]} px), mode {s['mode']}, "
