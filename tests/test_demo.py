@@ -152,3 +152,16 @@ def test_boards_option_keeps_the_sample_board_calibration(tmp_path):
     assert len(cal.views_used) >= 10
     assert (out / "calib.html").stat().st_size > 50_000
     assert not (out / "report.html").exists()
+
+
+def test_gauge_pin_radius_and_form(tmp_path):
+    res = run_demo(tmp_path / "pin", scene="gauge-pin", scale=0.375, frames=1, board_views=6, seed=0)
+    ms = {m["name"]: m for m in res.measurements}
+    r = ms["LS cylinder radius"]
+    assert r["frames_ok"] == 1 and r["truth"] == pytest.approx(4000.33, abs=0.01)
+    # stated tolerance ±40 µm: the precise matcher's first-order subsets under-measure a 4 mm radius
+    # (−22 µm measured at this scale, −25 µm with the exact calibration; docs/demo.md) — a known gap
+    assert abs(r["error"]) <= 40.0, r
+    assert 0 < ms["residual form rms (visible arc)"]["measured"] < 10.0
+    assert any("11 px subsets" in n for n in res.notes)
+    assert res.report_path.stat().st_size > 30_000
