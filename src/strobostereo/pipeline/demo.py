@@ -328,6 +328,9 @@ def run_demo(out_dir: str | os.PathLike, *, scene: str = "discs", scale: float =
     sc = make_scene(scene)  # default parameters: the simulated cameras render make_scene(scene) too
     radius = float(sc.truth.get("radius_mm", 4.0))
     schedule = plan_demo(rpm, frames, radius, 1.0 / rig.object_pixel_mm())
+    if not sc.rotating:
+        notes.append(f"the '{scene}' plate does not rotate in the twin: the plan's timing and the devices are exercised, "
+                     "but every frame sees the same surface (frame-to-frame σ is the noise of repeated flashes)")
     timings["plan"] = time.perf_counter() - t
 
     t = time.perf_counter()
