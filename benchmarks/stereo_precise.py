@@ -108,6 +108,7 @@ def section_b(rng, repeats):
     S = dic_speckle((H, W + 120), seed=4)
     L, R, _ = warp_pair(S, H, W, (12.3, 0.002), rng)
     print("\nB. speed, precise mode, 1024×1024, 4 px grid (SGBM seed, B-spline, IC-GN, propagation, dense output)")
+    print(f"load average {os.getloadavg()}, numba threads {__import__('numba').get_num_threads()}")
     match(L, R, 0, 48, mode="precise", subset=21, step=4)  # compile/warm
     for sub in (31, 21):
         walls, cpus = [], []
@@ -117,7 +118,8 @@ def section_b(rng, repeats):
             walls.append(time.perf_counter() - t)
             cpus.append(time.process_time() - c)
         n = int(np.isfinite(r.grid_disparity_px).sum())
-        print(f"subset {sub}×{sub}: wall {min(walls):.2f} s (runs {['%.2f' % w for w in walls]}), "
+        print(f"subset {sub}×{sub}: wall best {min(walls):.2f} s, median {np.median(walls):.2f} s "
+              f"(runs {['%.2f' % w for w in walls]}), "
               f"CPU {min(cpus):.2f} s, {n} points, {1e6 * min(walls) / n:.0f} µs/point wall")
 
 

@@ -25,6 +25,7 @@ ZNCC order into points whose seed was missing or converged poorly.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -399,6 +400,16 @@ def icgn_single(f_img, gx_img, gy_img, coef, bad, x0, y0, p_init, M, max_iter, t
     return p, r
 
 
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(2, thread_name_prefix="strobostereo-dic")
+    return _POOL
+
+
 # ------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class DICResult:
@@ -443,6 +454,11 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
     fr = np.asarray(right, np.float64)
     H, W = fl.shape
     M = subset // 2
+    # the two spline prefilters (scipy releases the GIL) run in worker threads while the SGBM seed
+    # is computed here: same results, less wall time when a core is free
+    pool = _pool()
+    fut_l = pool.submit(bspline_coefficients, fl)
+    fut_r = pool.submit(bspline_coefficients, fr)
     if seed is None:
         from strobostereo.stereo.sgbm import match_sgbm
 
@@ -464,9 +480,9 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
         else:
             seed, _ = match_sgbm(fl, fr_s, min_disparity, max_disparity, block_size=seed_block)
     seed = np.asarray(seed, np.float64)
-    coef_l = bspline_coefficients(fl)
+    coef_l = fut_l.result()
     gx, gy = bspline_gradients(coef_l)
-    coef_r = bspline_coefficients(fr)
+    coef_r = fut_r.result()
     # right pixels near NaN are unusable: the prefilter spreads the NaN→0 fill ~8 px (pole 0.268⁸ ≈ 3e-5)
     bad = ndimage.binary_dilation(~np.isfinite(fr), iterations=8)
     bad[:2, :] = True
