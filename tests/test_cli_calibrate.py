@@ -57,8 +57,8 @@ def test_calibrate_json_stdout_is_clean(tmp_path, vendored_data):
     assert d["views_used"] == ["01", "02", "03", "04", "05"]
 
 
-def test_demo_writes_calibration_and_report(tmp_path):
-    assert main(["demo", "-o", str(tmp_path / "demo")]) == 0
+def test_demo_boards_writes_calibration_and_report(tmp_path):
+    assert main(["demo", "--boards", "-o", str(tmp_path / "demo")]) == 0
     assert StereoCalibration.load(tmp_path / "demo" / "calib.json").rms_px <= 0.445
     assert (tmp_path / "demo" / "calib.html").stat().st_size > 50_000
 
