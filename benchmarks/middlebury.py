@@ -12,6 +12,10 @@ Rows per scene, all measured side by side in one run on the same images:
   on the colour pair (the core passes colour on to PatchMatch).
 * ``quality direct`` (``--methods ...,quality-direct``) — ``patchmatch.match_patchmatch`` called
   directly on the colour pair, to check that the core adds nothing.
+* ``quality, previous defaults`` (``--methods ...,quality-previous``) — the build's earlier
+  defaults (red–black, SGBM seed, 1 iteration, window step 3, unnormalised
+  gradient, 3×3 median), which had been chosen
+  on the evaluation scenes; for comparison only.
 
 Measures: Middlebury v2 bad-t % (strict ``>``, invalid counted as bad) over nonocc / all (/ disc
 on v2 scenes), and the MiddEval3 average error (px, invalid filled with the background first).
@@ -67,17 +71,28 @@ def pm_colour(sc):
     return match_patchmatch(sc.left, sc.right, sc.d_min, sc.d_max)[0]
 
 
+#: the defaults before commit 4a7dbdf (chosen on the evaluation scenes), kept for comparison; the
+#: window samples are now symmetric about p (step 3: offsets 0, ±3, …, ±15), so not bit-identical
+PREVIOUS_DEFAULTS = dict(propagation="red-black", init="sgbm", iterations=1, window_step=3, median_px=3,
+                         neighbour_distances=(1, 5), grad_scale=2.0)
+
+
+def pm_previous(sc):
+    return match_patchmatch(sc.left, sc.right, sc.d_min, sc.d_max, **PREVIOUS_DEFAULTS)[0]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", default=",".join(mb.list_scenes()), help="comma-separated scene names")
     ap.add_argument("--methods", default="sgbm,fast,quality",
-                    help="comma-separated: sgbm, fast, quality, quality-direct")
+                    help="comma-separated: sgbm, fast, quality, quality-direct, quality-previous")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
     root = data_root()
     methods = {"sgbm": ("SGBM (peer)", sgbm), "fast": ("fast (core)", core("fast")),
                "quality": ("quality (core)", core("quality")),
-               "quality-direct": ("quality direct", pm_colour)}
+               "quality-direct": ("quality direct", pm_colour),
+               "quality-previous": ("quality, previous defaults", pm_previous)}
     chosen = [m for m in args.methods.split(",") if m]
     for m in chosen:
         if m not in methods:

@@ -10,10 +10,11 @@ horizontally mirrored pair (mirrored right as reference, mirrored left as the ot
 view's pixel x matches the other image at x − d. Planes are stored per view in that view's own
 (mirrored for the right) coordinates.
 
-Spatial propagation uses a red–black (checkerboard) schedule instead of the paper's serial
-scan (Galliani et al., "Gipuma", ICCV 2015, §3.2), so each half-sweep is parallel-safe and the
-result does not depend on the thread count. Random numbers come from a counter-based hash of
-(seed, view, iteration, pixel), which makes runs deterministic given the seed.
+Spatial propagation runs in the paper's serial scan order (``sweep_scan``), parallelised as a
+wavefront over anti-diagonals, which gives exactly the serial result; a red–black (checkerboard)
+schedule (``sweep``; Galliani et al., "Gipuma", ICCV 2015, §3.2) is kept as an option. Random
+numbers come from a counter-based hash of (seed, view, iteration, pixel), so runs are
+deterministic given the seed and do not depend on the thread count.
 """
 
 from __future__ import annotations

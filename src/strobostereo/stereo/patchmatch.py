@@ -6,22 +6,25 @@ Steps (PMS §2): plane initialisation; iterations of spatial propagation, view p
 plane refinement in both views; left–right check; background filling of the invalid pixels and a
 weighted median over them. The hot loops are numba kernels in :mod:`._pm_kernels`.
 
-Departures from the paper, chosen for the 2-core budget (figures in
-``docs/benchmarks/middlebury.md``):
+The defaults are the paper's (PMS §3: 35×35 window, γ = 10, α = 0.9, τ_col = 10, τ_grad = 2,
+random initial planes, 3 iterations, Δz_max = maxdisp/2, Δn_max = 1, refinement down to 0.1 px,
+1 px left–right check) or a cited choice where the paper leaves one open; none was picked from
+the Middlebury scores. Departures and open points:
 
-* initial planes are fronto-parallel through OpenCV SGBM's disparity (Hirschmüller, PAMI 2008)
-  where SGBM is valid, random (as in PMS) elsewhere. With this seed, further iterations *raise*
-  the Middlebury v2 bad-1.0 (tsukuba colour 3.4 % after 1, 3.8 % after 2) while they settle the
-  sub-pixel slant (synthetic plane: median error 0.08 px after 1, 0.024 px after 2, 0.015 px
-  after 3). The default is ``iterations=1``, for the Middlebury goal; use 2–3 for sub-pixel
-  work on slanted surfaces (or precise mode, which is built for it);
-* the 35×35 support window is sampled every ``window_step`` (default 3) px;
-* spatial propagation is red–black (checkerboard) and parallel, not a serial scan, with
-  neighbours at distance 1 and 5 (Galliani et al., "Gipuma", ICCV 2015);
-* ‖∇I_q − ∇I'_q'‖ of eq. 5 is the L1 norm of the x and y grey gradients, each the unnormalised
-  central difference ``I(x+1) − I(x−1)`` (the paper does not state the operator); both choices
-  were made on a tsukuba crop, i.e. on evaluation data;
-* a final 3×3 median (``median_px``) removes isolated single-pixel plane outliers.
+* spatial propagation follows the paper's serial scan (even iterations top-left → bottom-right
+  with left/upper neighbours, odd ones reversed with right/lower ones), run as a wavefront over
+  anti-diagonals so that it is parallel yet equal to the serial result. An earlier build used a
+  red–black (checkerboard) schedule (Galliani et al., "Gipuma", ICCV 2015), in which a plane
+  moves a few px per iteration instead of across the image; seeded with SGBM it got *worse* with
+  more iterations. It stays available as ``propagation="red-black"`` (with ``init="sgbm"``);
+* the window is sampled every ``window_step`` = 2 px, the sparse window sampling of Gipuma (every
+  other row and column); the
+  offsets 0, ±2, …, ±16 are symmetric about p and include it (1 = every pixel, as in PMS);
+* ∇I of eq. 5 is not defined in the paper: here it is the grey-value derivative (x and y,
+  ``numpy.gradient`` central differences, grey levels per px), compared with the L1 norm;
+* a window sample whose match q' falls outside the other image costs ρ_max (no evidence);
+* plane normals are kept within ``max_slant_deg`` = 75° of the viewing axis;
+* ``median_px`` > 1 adds a final median filter (not in PMS; off by default).
 """
 
 from __future__ import annotations
@@ -117,15 +120,22 @@ def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 3
     window : int
         Support window side in px (PMS: 35).
     window_step : int
-        Sampling step inside the window (1 = every pixel as in PMS; 3 is ≈ 9× fewer samples).
+        Sampling step inside the window (1 = every pixel as in PMS; default 2 as in Gipuma, ≈ 4×
+        fewer samples).
     iterations : int
-        Red–black iterations per view (each updates every pixel once).
+        Iterations (PMS: 3); each processes the left view, then the right one, every pixel once.
+    propagation : "scan" | "red-black"
+        Spatial propagation order: the paper's serial scan (default, run as a parallel wavefront)
+        or the red–black schedule of Gipuma.
     neighbour_distances : sequence of odd int
-        Distances of the 4-neighbours tested in spatial propagation (odd: the other colour).
+        Red–black only: distances of the 4-neighbours tested (odd: the other colour).
     coarse_step, coarse_iterations : int
         Optional extra iterations run first with a sparser window sampling (coarse-to-fine).
     gamma, alpha, tau_col, tau_grad : float
         PMS eqs 3 and 5 (paper values 10, 0.9, 10, 2), on the 0..255 grey scale.
+    grad_scale : float
+        Factor on the derivative images of eq. 5 (1 = grey levels per px). A larger one makes the
+        τ_grad truncation harsher.
     lr_tol_px : float
         Left–right check tolerance (PMS: 1 px).
     max_slant_deg : float
@@ -137,10 +147,11 @@ def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 3
     fill : bool
         Fill the pixels that fail the left–right check (background plane + weighted median,
         PMS §2.3). Without it they are NaN.
-    init : "sgbm" | "random"
-        Initial planes: SGBM-seeded (default) or random as in PMS (needs ≈ 5 iterations).
+    init : "random" | "sgbm"
+        Initial planes: random as in PMS (default), or fronto-parallel through OpenCV SGBM's
+        disparity where SGBM is valid.
     median_px : int
-        Size of the final median filter (1 = off).
+        Size of a final median filter (1 = off, as in PMS).
     seed : int
         Seed of the counter-based random numbers; a given seed gives the same map on any thread
         count.
