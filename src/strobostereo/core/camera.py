@@ -21,6 +21,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from strobostereo.core.errors import InputError
+from strobostereo.core.jsonable import to_jsonable
 
 CALIBRATION_SCHEMA_VERSION = 1
 _DIST_LENGTHS = (4, 5, 8, 12, 14)
@@ -147,8 +148,8 @@ class StereoCalibration:
             "per_view_rms_px": [[_num(v) for v in np.ravel(p)] for p in self.per_view_rms_px],
             "views_used": list(self.views_used),
             "views_rejected": list(self.views_rejected),
-            "std_errors": _jsonable(self.std_errors),
-            "meta": _jsonable(self.meta),
+            "std_errors": to_jsonable(self.std_errors),
+            "meta": to_jsonable(self.meta),
         }
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -204,20 +205,6 @@ def _cam_dict(c: CameraModel) -> dict:
 def _num(v):
     v = float(v)
     return None if not math.isfinite(v) else v
-
-
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _jsonable(o.tolist())
-    if isinstance(o, (np.floating, float)):
-        return _num(o)
-    if isinstance(o, np.integer):
-        return int(o)
-    return o
 
 
 def _finite_matrix(v, rows, cols, name):

@@ -31,6 +31,7 @@ from typing import Callable
 import numpy as np
 
 from strobostereo.core.errors import InputError
+from strobostereo.core.jsonable import to_jsonable
 
 DEMO_SCENES = ("discs", "gauge-pin")
 RIG_PRESET = "default"  # the simulated cameras render the default rig (devices.sim_camera.TwinRenderer)
@@ -405,9 +406,9 @@ def run_demo(out_dir: str | os.PathLike, *, scene: str = "discs", scale: float =
 
     report_path = inspection_report(out / "report.html", summary, schedule, cal_res, first, sc.truth)
     timings["report"] = time.perf_counter() - t
-    summary_path = write_json_atomic(out / "summary.json", _jsonable(summary))
+    summary_path = write_json_atomic(out / "summary.json", to_jsonable(summary))
     _tick(on_progress, "report", 1, 1)
-    return DemoResult(out, report_path, summary_path, calib_path, run_dir, _jsonable(summary), notes)
+    return DemoResult(out, report_path, summary_path, calib_path, run_dir, to_jsonable(summary), notes)
 
 
 def _strip(an: dict) -> dict:
@@ -477,19 +478,3 @@ def _truth_summary(sc) -> dict:
         return {"pads": t["pads"], "plate_mm": [t["width_mm"], t["height_mm"]]}
     return {"radius_mm": t["radius_mm"], "mean_radius_mm": t.get("mean_radius_mm"),
             "cylindricity_LSCY_um": t.get("cylindricity_LSCY_um"), "form_model": t.get("form_model")}
-
-
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _jsonable(o.tolist())
-    if isinstance(o, (float, np.floating)):
-        return None if not math.isfinite(float(o)) else float(o)
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, np.bool_):
-        return bool(o)
-    return o

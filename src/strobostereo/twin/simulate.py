@@ -17,6 +17,7 @@ from typing import Callable
 import numpy as np
 
 from strobostereo.core.errors import InputError
+from strobostereo.core.jsonable import to_jsonable
 from strobostereo.io.atomic import write_bytes_atomic, write_json_atomic
 from strobostereo.io.runstore import RunWriter
 from strobostereo.twin.render import check_strobe, check_supersample, render_frame
@@ -96,22 +97,6 @@ def simulate(scene: Scene | str, out_dir: str | os.PathLike, frames: int = 18, r
         "world_frame": "origin at the cameras' convergence point, x along the baseline, y down, z away from the cameras",
         "world_to_left": {"R": rig.left.R_wc.tolist(), "C_mm": rig.left.C_mm.tolist()},
     }
-    write_json_atomic(out / "truth.json", _clean(truth))
+    write_json_atomic(out / "truth.json", to_jsonable(truth))
     writer.finish()
     return out
-
-
-def _clean(o):
-    import math
-
-    if isinstance(o, dict):
-        return {str(k): _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _clean(o.tolist())
-    if isinstance(o, (float, np.floating)):
-        return None if not math.isfinite(float(o)) else float(o)
-    if isinstance(o, np.integer):
-        return int(o)
-    return o
