@@ -17,7 +17,7 @@ settings (3-way, block 5, P1 = 8·b², P2 = 32·b², uniqueness 10, disp12MaxDif
   points are on — the like-for-like comparison.
 
 Set-up that depends only on the calibration (maps, matcher) is done once, outside the timing, for
-both. The two are interleaved pair by pair; the best total of ``--repeats`` and the median per-repeat
+both. The three are interleaved pair by pair, the order rotated every repeat; the best total of ``--repeats`` and the median per-repeat
 ratio are reported, and the accuracy of both against the true depth is printed too.
 """
 
@@ -78,19 +78,18 @@ def main(argv=None):
         plain_one(p)
     # interleaved pair by pair, so that the load of the shared machine hits both alike
     t_ours, t_rect, t_plain = [], [], []
-    for _ in range(a.repeats):
-        so = sr = sp = 0.0
-        recs, recs_r, pts = [], [], []
+    sides = [("ours", rc), ("rect", rcr), ("plain", plain_one)]
+    for r in range(a.repeats):
+        tot = {"ours": 0.0, "rect": 0.0, "plain": 0.0}
+        outs = {"ours": [], "rect": [], "plain": []}
+        order = sides[r % 3:] + sides[:r % 3]  # rotate who goes first each repeat (cache/order bias)
         for p in pairs:
-            t = time.perf_counter()
-            recs.append(rc(p))
-            so += time.perf_counter() - t
-            t = time.perf_counter()
-            recs_r.append(rcr(p))
-            sr += time.perf_counter() - t
-            t = time.perf_counter()
-            pts.append(plain_one(p))
-            sp += time.perf_counter() - t
+            for name, fn in order:
+                t = time.perf_counter()
+                outs[name].append(fn(p))
+                tot[name] += time.perf_counter() - t
+        recs, recs_r, pts = outs["ours"], outs["rect"], outs["plain"]
+        so, sr, sp = tot["ours"], tot["rect"], tot["plain"]
         t_ours.append(so)
         t_rect.append(sr)
         t_plain.append(sp)
