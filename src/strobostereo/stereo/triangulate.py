@@ -100,6 +100,68 @@ def _sample_triangulate(disp, conf, sig, has_sig, mx, my, rb, rd, w0, wd, xyz, s
             sig_z[i, j] = abs((rd[2] - z * wd) / ww) * _bil(sig, x, y) if has_sig else np.nan
 
 
+@nb.njit(cache=True)
+def _bilinear_plan(mx, my, ny, nx):
+    """Per output pixel: flat index of the top-left neighbour in an (ny, nx) grid (−1 outside)
+    and the bilinear fractions, exactly as :func:`_bil` computes them."""
+    h, w = mx.shape
+    idx = np.empty((h, w), np.int32)
+    txs = np.zeros((h, w), np.float32)
+    tys = np.zeros((h, w), np.float32)
+    for i in range(h):
+        for j in range(w):
+            x = mx[i, j]
+            y = my[i, j]
+            if not (x >= 0.0 and y >= 0.0 and x <= nx - 1 and y <= ny - 1):
+                idx[i, j] = -1
+                continue
+            ix = min(int(x), nx - 2)
+            iy = min(int(y), ny - 2)
+            idx[i, j] = iy * nx + ix
+            txs[i, j] = x - ix
+            tys[i, j] = y - iy
+    return idx, txs, tys
+
+
+@nb.njit(cache=True, inline="always", fastmath={"contract", "arcp", "reassoc"})
+def _bil_flat(g, k, nx, tx, ty):
+    if k < 0:
+        return np.nan
+    return ((1 - ty) * ((1 - tx) * g[k] + tx * g[k + 1])
+            + ty * ((1 - tx) * g[k + nx] + tx * g[k + nx + 1]))
+
+
+@nb.njit(cache=True, fastmath={"contract", "arcp", "reassoc"})  # no "nnan": NaN tests must stay
+def _sample_triangulate_plan(disp, conf, sig, has_sig, idx, txs, tys, rb, rd, w0, wd, xyz, sig_z, conf_out):
+    """:func:`_sample_triangulate` with the bilinear indices/fractions precomputed (same weights)."""
+    h, w = idx.shape
+    nx = disp.shape[1]
+    d = disp.ravel()
+    cf = conf.ravel()
+    sg = sig.ravel()
+    for i in range(h):
+        for j in range(w):
+            k = idx[i, j]
+            tx = txs[i, j]
+            ty = tys[i, j]
+            dv = _bil_flat(d, k, nx, tx, ty)
+            ww = w0[i, j] + dv * wd
+            if not np.isfinite(dv) or ww == 0.0:
+                xyz[i, j, 0] = np.nan
+                xyz[i, j, 1] = np.nan
+                xyz[i, j, 2] = np.nan
+                sig_z[i, j] = np.nan
+                conf_out[i, j] = 0.0
+                continue
+            z = (rb[i, j, 2] + dv * rd[2]) / ww
+            xyz[i, j, 0] = (rb[i, j, 0] + dv * rd[0]) / ww
+            xyz[i, j, 1] = (rb[i, j, 1] + dv * rd[1]) / ww
+            xyz[i, j, 2] = z
+            c = _bil_flat(cf, k, nx, tx, ty)
+            conf_out[i, j] = c if np.isfinite(c) else 0.0
+            sig_z[i, j] = abs((rd[2] - z * wd) / ww) * _bil_flat(sg, k, nx, tx, ty) if has_sig else np.nan
+
+
 class GridTriangulator:
     """Triangulation of disparities sampled at fixed rectified positions (mx, my), per pixel.
 
@@ -118,6 +180,11 @@ class GridTriangulator:
         self.rd = R1t @ Q[:3, 2]
         self.w0 = np.ascontiguousarray(base[..., 3], dtype=np.float32)
         self.wd = float(Q[3, 2])
+        # bilinear sampling plan for (mx, my), built on the first call for a grid shape: the
+        # per-pixel floor/clamp/bounds work then happens once per calibration, not per frame
+        self._mx, self._my = mx, my
+        self._plan = None
+        self._plan_shape = None
 
     def sample_and_triangulate(self, mx, my, disp, conf, sigma_d=None):
         """One pass per left pixel: exact-bilinear sample of the rectified disparity, confidence and
@@ -129,7 +196,15 @@ class GridTriangulator:
         cf = np.empty((h, w), np.float32)
         has_sig = sigma_d is not None
         sd = sigma_d if has_sig else disp
-        _sample_triangulate(disp, conf, sd, has_sig, mx, my, self.rb, self.rd, self.w0, self.wd, xyz, sz, cf)
+        if mx is self._mx and my is self._my and disp.flags.c_contiguous and conf.flags.c_contiguous \
+                and sd.flags.c_contiguous:
+            if self._plan_shape != disp.shape:
+                self._plan = _bilinear_plan(mx, my, disp.shape[0], disp.shape[1])
+                self._plan_shape = disp.shape
+            _sample_triangulate_plan(disp, conf, sd, has_sig, *self._plan, self.rb, self.rd, self.w0, self.wd,
+                                     xyz, sz, cf)
+        else:
+            _sample_triangulate(disp, conf, sd, has_sig, mx, my, self.rb, self.rd, self.w0, self.wd, xyz, sz, cf)
         return xyz, sz, cf
 
     def __call__(self, d: np.ndarray, sigma_d: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

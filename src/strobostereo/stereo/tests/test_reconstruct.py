@@ -129,3 +129,21 @@ def test_rectified_output_grid(scene, mode):
 def test_bad_output_grid(scene):
     with pytest.raises(InputError, match="output grid"):
         StereoReconstructor(scene[0], "fast", output_grid="camera")
+
+
+def test_precomputed_bilinear_plan_matches_direct_sampling(scene):
+    """The cached sampling plan gives the same depth/σ/confidence as sampling (mx, my) directly."""
+    cal, L, R, _ = scene
+    rc = StereoReconstructor(cal, "fast", depth_range_mm=(250, 350))
+    res = rc(FramePair(L, R)).disparity  # a real disparity field (with NaN holes)
+    h, w = rc.mx.shape
+    rng = np.random.default_rng(1)
+    d, conf = res.disparity_px, res.confidence
+    assert np.isnan(d).any()
+    sig = rng.uniform(0.001, 0.01, (h, w)).astype(np.float32)
+    planned = rc.tri.sample_and_triangulate(rc.mx, rc.my, d, conf, sig)  # the constructor's maps: plan
+    direct = rc.tri.sample_and_triangulate(rc.mx.copy(), rc.my.copy(), d, conf, sig)  # other arrays: direct
+    for a, b in zip(planned, direct):
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+        np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-6, atol=1e-6)
+    assert np.isfinite(planned[0][..., 2]).mean() > 0.5
