@@ -82,8 +82,9 @@ def _raw_and_texture(left, right, min_disparity, max_disparity, block_size, text
     if matcher is None:
         matcher = sgbm_matcher(min_disparity, max_disparity, block_size, three_way=three_way)
     win = texture_window or (2 * block_size + 1)
-    # the texture test needs only the left image: it runs in a worker thread while SGBM computes
-    # (both are OpenCV calls that release the GIL), so it costs no wall time when a core is free
+    # the texture test needs only the left image, so it can run in a worker thread while SGBM
+    # computes (both release the GIL); off by default: SGBM_3WAY already keeps both cores busy and
+    # side-by-side runs here were no faster with it (4 of 5 slower by 0.5–6 %)
     if OVERLAP_TEXTURE_TEST:
         fut = _pool().submit(_texture, l8, win)
         raw = matcher.compute(l8, r8)
@@ -111,7 +112,7 @@ def match_sgbm_in_view(left, right, min_disparity, max_disparity, in_view, low_c
     return disp, conf, n_low, n_view
 
 
-OVERLAP_TEXTURE_TEST = True  # False: run the texture test after SGBM in the calling thread
+OVERLAP_TEXTURE_TEST = False  # True: run the texture test in a worker thread during SGBM
 _POOL: ThreadPoolExecutor | None = None
 
 
