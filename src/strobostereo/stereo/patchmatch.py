@@ -69,9 +69,10 @@ def _gradient_y(img3: np.ndarray) -> np.ndarray:
     return np.gradient(g, axis=0).astype(np.float32)
 
 
-def _stack(img3: np.ndarray, grad_scale: float = 1.0) -> np.ndarray:
+def _stack(img3: np.ndarray, grad_scale: float = 1.0, gradient: str = "xy") -> np.ndarray:
     # channels: colour ×3, ∂I/∂x, ∂I/∂y (‖∇I_q − ∇I'_q'‖₁ of PMS eq. 5); padded to 8 for alignment
-    gx, gy = _gradient_x(img3) * grad_scale, _gradient_y(img3) * grad_scale
+    gx = _gradient_x(img3) * grad_scale
+    gy = _gradient_y(img3) * grad_scale if gradient == "xy" else np.zeros_like(gx)
     z = np.zeros_like(gx)
     return np.ascontiguousarray(np.stack([img3[..., 0], img3[..., 1], img3[..., 2], gx, gy, z, z, z], axis=2),
                                 dtype=np.float32)
@@ -104,7 +105,8 @@ def _pad(a: np.ndarray) -> np.ndarray:
 def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 35, window_step: int = 2,
                      iterations: int = 3, propagation: str = "scan", coarse_step: int = 4,
                      coarse_iterations: int = 0, gamma: float = 10.0, alpha: float = 0.9,
-                     tau_col: float = 10.0, tau_grad: float = 2.0, grad_scale: float = 1.0, lr_tol_px: float = 1.0,
+                     tau_col: float = 10.0, tau_grad: float = 2.0, grad_scale: float = 1.0,
+                     gradient: str = "xy", lr_tol_px: float = 1.0,
                      max_slant_deg: float = 75.0, refine_min_px: float = 0.1, view_propagation: bool = True,
                      fill: bool = True, neighbour_distances=(1, 5), init: str = "random", median_px: int = 1,
                      seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -136,6 +138,9 @@ def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 3
     grad_scale : float
         Factor on the derivative images of eq. 5 (1 = grey levels per px). A larger one makes the
         τ_grad truncation harsher.
+    gradient : "xy" | "x"
+        Gradient term of eq. 5: L1 over the x and y derivatives, or the x derivative only (the
+        ∇x of Rhemann et al., CVPR 2011, whose cost PMS shares).
     lr_tol_px : float
         Left–right check tolerance (PMS: 1 px).
     max_slant_deg : float
@@ -176,6 +181,8 @@ def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 3
         raise InputError("disparity range", f"need finite d_min < d_max, got [{d_min}, {d_max}]")
     if propagation not in ("scan", "red-black"):
         raise InputError("propagation", f"must be 'scan' or 'red-black', got {propagation!r}")
+    if gradient not in ("xy", "x"):
+        raise InputError("gradient", f"must be 'xy' or 'x', got {gradient!r}")
     if not (np.isfinite(grad_scale) and grad_scale > 0):
         raise InputError("grad_scale", f"must be a positive number, got {grad_scale}")
     if init not in ("sgbm", "random"):
@@ -200,8 +207,8 @@ def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 3
     half = (window // 2) // step * step
     # reference view 0 = left, other = right; view 1 = mirrored right, other = mirrored left
     gs = float(grad_scale)
-    I = [_stack(L, gs), _stack(R[:, ::-1].copy(), gs)]
-    O = [_pad(_stack(R, gs)), _pad(_stack(L[:, ::-1].copy(), gs))]
+    I = [_stack(L, gs, gradient), _stack(R[:, ::-1].copy(), gs, gradient)]
+    O = [_pad(_stack(R, gs, gradient)), _pad(_stack(L[:, ::-1].copy(), gs, gradient))]
     lut = np.exp(-np.arange(3 * 256 + 1, dtype=np.float64) / gamma).astype(np.float32)  # PMS eq. 3
     dmin, dmax = float(d_min), float(d_max)
     slant = np.deg2rad(max_slant_deg)

@@ -103,9 +103,11 @@ def test_uint16_and_colour_inputs_are_accepted():
     lc = np.repeat(left[..., None], 3, 2).astype(np.uint8)
     rc = np.repeat(right[..., None], 3, 2).astype(np.uint8)
     dc, _ = match_patchmatch(lc, rc, 0.0, 16.0, iterations=2, window=21)
+    dx, _ = match_patchmatch(left, right, 0.0, 16.0, iterations=2, window=21, gradient="x")
     inner = (slice(4, -4), slice(16, -4))
     assert np.median(np.abs(d - gt)[inner]) < 0.1
     assert np.median(np.abs(dc - gt)[inner]) < 0.1
+    assert np.median(np.abs(dx - gt)[inner]) < 0.1
 
 
 def test_bad_input_names_the_input():
@@ -124,6 +126,8 @@ def test_bad_input_names_the_input():
         match_patchmatch(a, a, 0, 8, init="zeros")
     with pytest.raises(InputError, match="propagation"):
         match_patchmatch(a, a, 0, 8, propagation="random")
+    with pytest.raises(InputError, match="gradient"):
+        match_patchmatch(a, a, 0, 8, gradient="z")
 
 
 def _sgbm_bad1(sc, mb):
