@@ -32,10 +32,12 @@ import cv2
 import numba as nb
 import numpy as np
 from scipy import ndimage
+from scipy.signal import savgol_coeffs
 
 from strobostereo.core.errors import InputError
 
 _NP = 6
+_SG_POINTS = (15, 11, 7, 5, 3)  # grid points of the curvature estimate, widest valid first (curvature_correction)
 
 
 # ------------------------------------------------------------------------------------------
@@ -428,7 +430,7 @@ class DICResult:
 def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset: int = 31, step: int = 4,
               min_zncc: float = 0.8, max_sigma_px: float = 0.1, max_iter: int = 30, tol: float = 1e-4,
               seed: np.ndarray | None = None, seed_block: int = 5, dense: bool = True,
-              v0_px: float = 0.0) -> DICResult:
+              v0_px: float = 0.0, curvature_correction: bool = False) -> DICResult:
     """Subset stereo-DIC of a rectified pair on a grid with spacing ``step`` px.
 
     Parameters
@@ -445,6 +447,14 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
     v0_px : expected row offset of the right view (right y = left y + v0), e.g. a rectification
         residual; the SGBM seed is computed on the right image shifted by round(v0) rows and
         IC-GN starts from v = v0.
+    curvature_correction : remove the leading-order bias of the first-order shape function on a
+        curved surface (default off). A first-order warp fitted to a disparity field with curvature
+        d'' returns d + ½(d_xx⟨Δx²⟩ + d_yy⟨Δy²⟩) at the subset centre (the intercept of a straight
+        line least-squares fitted to a parabola), ⟨·⟩ weighted by the IC-GN weights g_x² of the
+        reference subset. With it on, d_xx and d_yy are taken from quadratic Savitzky–Golay fits
+        over the widest valid window of 7 / 5 / 3 grid points per axis and that term is subtracted
+        wherever such a window is valid and smooth (|Δ²d| ≤ 0.5 px: no step edge); other points
+        are left as measured. See docs/stereo.md ("Curvature bias of precise mode").
     """
     if subset < 5 or subset % 2 == 0:
         raise InputError("subset", f"must be an odd size ≥ 5 px, got {subset}")
@@ -545,7 +555,10 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
     d = -P[:, 0].reshape(ny, nx)
     ok = (Rres[:, 3].reshape(ny, nx) > 0) & (zncc >= min_zncc) & (sig <= max_sigma_px) & np.isfinite(d)
     ok &= (d >= min_disparity - 1.0) & (d <= max_disparity + 1.0)
-    gd = np.where(ok, d, np.nan).astype(np.float32)
+    gd = np.where(ok, d, np.nan)
+    if curvature_correction:
+        gd = _curvature_corrected(gd, gx, GX, GY, M, step)
+    gd = gd.astype(np.float32)
     gc = np.where(ok, np.clip(zncc, 0.0, 1.0), 0.0).astype(np.float32)
     gs = np.where(ok, sig, np.nan).astype(np.float32)
     gv = np.where(ok, P[:, 3].reshape(ny, nx), np.nan).astype(np.float32)
@@ -555,6 +568,49 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
     else:
         dd = dc = ds = None
     return DICResult(dd, dc, ds, gxs, gys, gd, gc, gs, gv, n_prop)
+
+
+def _curvature_corrected(gd: np.ndarray, gx: np.ndarray, GX, GY, M: int, step: int) -> np.ndarray:
+    """Grid disparity minus the first-order shape-function bias ½(d_xx⟨Δx²⟩ + d_yy⟨Δy²⟩).
+
+    ⟨Δx²⟩ = Σ g_x² i² / Σ g_x² over the (2M+1)² reference subset (g_x: the left image's x-gradient,
+    the weight of the u-parameters in the IC-GN Hessian), likewise ⟨Δy²⟩ with j². d_xx, d_yy are
+    second-derivative Savitzky–Golay fits (quadratic) over the widest of 7 / 5 / 3 grid points
+    (spacing ``step`` px) whose window is all valid with |Δ²d| ≤ 0.5 px (no step edge, which is
+    not a curvature); where none is, that axis is not corrected.
+    """
+    w = gx * gx
+    offs = np.arange(-M, M + 1, dtype=np.float64)
+    box = np.ones(2 * M + 1)
+    s0 = ndimage.correlate1d(ndimage.correlate1d(w, box, axis=1, mode="constant"), box, axis=0, mode="constant")
+    sxx = ndimage.correlate1d(ndimage.correlate1d(w, offs ** 2, axis=1, mode="constant"), box, axis=0,
+                              mode="constant")
+    syy = ndimage.correlate1d(ndimage.correlate1d(w, box, axis=1, mode="constant"), offs ** 2, axis=0,
+                              mode="constant")
+    den = np.maximum(s0[GY, GX], 1e-300)
+    mx2 = sxx[GY, GX] / den
+    my2 = syy[GY, GX] / den
+    # d_xx, d_yy: Savitzky–Golay quadratic fit (second-derivative coefficients) over the widest
+    # of 7 / 5 / 3 grid points whose window is valid (noise gain 0.22 / 0.53 / 2.4 × σ_d / step²)
+    lap3 = {}
+    for axis in (0, 1):
+        l3 = np.full_like(gd, np.inf)
+        c, a, b = [slice(None)] * 2, [slice(None)] * 2, [slice(None)] * 2
+        c[axis], a[axis], b[axis] = slice(1, -1), slice(2, None), slice(None, -2)
+        l3[tuple(c)] = np.abs(gd[tuple(a)] - 2.0 * gd[tuple(c)] + gd[tuple(b)])
+        lap3[axis] = np.where(np.isfinite(l3), l3, np.inf)
+    corr = np.zeros_like(gd)
+    for axis, m2 in ((1, mx2), (0, my2)):
+        d2 = np.full_like(gd, np.nan)
+        for K in _SG_POINTS:
+            h = K // 2
+            # every point of the window valid and no step edge (|Δ²d| > 0.5 px) inside it
+            worst = ndimage.maximum_filter1d(lap3[axis], 2 * h - 1, axis=axis, mode="constant", cval=np.inf)
+            use = np.isnan(d2) & (worst <= 0.5)
+            sg = savgol_coeffs(K, 2, deriv=2, use="dot") / step ** 2
+            d2 = np.where(use, ndimage.correlate1d(np.nan_to_num(gd), sg, axis=axis, mode="constant"), d2)
+        corr += np.where(np.isfinite(d2), 0.5 * d2 * m2, 0.0)
+    return gd - corr
 
 
 def _grid_to_dense(g: np.ndarray, gxs, gys, H, W) -> np.ndarray:
