@@ -10,6 +10,11 @@ with the first-order shape function p = (u, u_x, u_y, v, v_x, v_y):
 
     x' = x₀ + u + (1 + u_x)·Δx + u_y·Δy,   y' = y₀ + v + v_x·Δx + (1 + v_y)·Δy
 
+or optionally (``shape_order=2``) a second-order refinement that adds ½u_xx·Δx² + u_xy·ΔxΔy +
+½u_yy·Δy² (and likewise for v), composed through 6×6 warp matrices (Gao, Cheng, Su & Qian,
+"High-efficiency and high-accuracy digital image correlation for three-dimensional
+measurement", Opt. Lasers Eng. 65, 2015).
+
 The Hessian H = Σ Jᵀ J, J = ∇f · ∂W/∂p, is built once from the reference subset (the point of IC);
 each step solves H Δp = −Σ Jᵀ [(f − f̄) − (Δf/Δg)(g − ḡ)] and composes W(p) ← W(p) ∘ W(Δp)⁻¹.
 The right image is interpolated with a cubic B-spline on prefiltered coefficients (Unser, IEEE SPM
@@ -32,12 +37,10 @@ import cv2
 import numba as nb
 import numpy as np
 from scipy import ndimage
-from scipy.signal import savgol_coeffs
 
 from strobostereo.core.errors import InputError
 
 _NP = 6
-_SG_POINTS = (15, 11, 7, 5, 3)  # grid points of the curvature estimate, widest valid first (curvature_correction)
 
 
 # ------------------------------------------------------------------------------------------
@@ -402,6 +405,179 @@ def icgn_single(f_img, gx_img, gy_img, coef, bad, x0, y0, p_init, M, max_iter, t
     return p, r
 
 
+# ------------------------------------------------------------------------------------------
+# second-order IC-GN (optional refinement, ``shape_order=2``)
+_NP2 = 12
+
+
+@nb.njit(cache=True)
+def _warp6(q, out):
+    """6×6 matrix of the second-order warp acting on ξ = (Δx², ΔxΔy, Δy², Δx, Δy, 1) (Gao et al. 2015,
+    eq. 12), q = (u, u_x, u_y, u_xx, u_xy, u_yy, v, v_x, v_y, v_xx, v_xy, v_yy); the quadratic rows
+    keep terms up to second order."""
+    a1, a2, a3, a4, a5, a6 = q[0], 1.0 + q[1], q[2], 0.5 * q[3], q[4], 0.5 * q[5]
+    b1, b2, b3, b4, b5, b6 = q[6], q[7], 1.0 + q[8], 0.5 * q[9], q[10], 0.5 * q[11]
+    out[0, 0] = a2 * a2 + 2 * a1 * a4
+    out[0, 1] = 2 * a2 * a3 + 2 * a1 * a5
+    out[0, 2] = a3 * a3 + 2 * a1 * a6
+    out[0, 3] = 2 * a1 * a2
+    out[0, 4] = 2 * a1 * a3
+    out[0, 5] = a1 * a1
+    out[1, 0] = a2 * b2 + a1 * b4 + b1 * a4
+    out[1, 1] = a2 * b3 + a3 * b2 + a1 * b5 + b1 * a5
+    out[1, 2] = a3 * b3 + a1 * b6 + b1 * a6
+    out[1, 3] = a1 * b2 + b1 * a2
+    out[1, 4] = a1 * b3 + b1 * a3
+    out[1, 5] = a1 * b1
+    out[2, 0] = b2 * b2 + 2 * b1 * b4
+    out[2, 1] = 2 * b2 * b3 + 2 * b1 * b5
+    out[2, 2] = b3 * b3 + 2 * b1 * b6
+    out[2, 3] = 2 * b1 * b2
+    out[2, 4] = 2 * b1 * b3
+    out[2, 5] = b1 * b1
+    out[3, 0], out[3, 1], out[3, 2], out[3, 3], out[3, 4], out[3, 5] = a4, a5, a6, a2, a3, a1
+    out[4, 0], out[4, 1], out[4, 2], out[4, 3], out[4, 4], out[4, 5] = b4, b5, b6, b2, b3, b1
+    out[5, :] = 0.0
+    out[5, 5] = 1.0
+
+
+@nb.njit(cache=True)
+def _icgn2_one(f_img, gx_img, gy_img, coef, bad, x0, y0, p_in, M, max_iter, tol, p_out, res):
+    """Second-order IC-GN at integer (x0, y0) from p_in (12 parameters, see :func:`_warp6`).
+
+    Same criterion and stop rule as the first-order kernel; J = (g_x·w, g_y·w) with
+    w = (1, i, j, ½i², i·j, ½j²); the update W(p) ← W(p)∘W(Δp)⁻¹ uses the 6×6 warp matrices.
+    """
+    n = 2 * M + 1
+    N = n * n
+    H_img, W_img = coef.shape
+    res[0] = -1.0
+    res[1] = np.nan
+    res[2] = 0.0
+    res[3] = 0.0
+    for k in range(_NP2):
+        p_out[k] = p_in[k]
+        if not math.isfinite(p_in[k]):
+            return
+    if x0 - M < 0 or y0 - M < 0 or x0 + M >= W_img or y0 + M >= H_img:
+        return
+    f = np.empty(N)
+    J = np.empty((N, _NP2))
+    XI = np.empty((N, 2))
+    fm = 0.0
+    idx = 0
+    for j in range(-M, M + 1):
+        for i in range(-M, M + 1):
+            v = f_img[y0 + j, x0 + i]
+            if not math.isfinite(v):
+                return
+            f[idx] = v
+            fm += v
+            gxv = gx_img[y0 + j, x0 + i]
+            gyv = gy_img[y0 + j, x0 + i]
+            w = (1.0, float(i), float(j), 0.5 * i * i, float(i * j), 0.5 * j * j)
+            for m in range(6):
+                J[idx, m] = gxv * w[m]
+                J[idx, 6 + m] = gyv * w[m]
+            XI[idx, 0] = i
+            XI[idx, 1] = j
+            idx += 1
+    fm /= N
+    df2 = 0.0
+    for k in range(N):
+        f[k] -= fm
+        df2 += f[k] * f[k]
+    if df2 <= 1e-12:
+        return
+    df = math.sqrt(df2)
+    Hm = J.T @ J
+    SJ = J.sum(axis=0)
+    Jf = J.T @ f
+    p = p_in.copy()
+    g = np.empty(N)
+    Mp = np.empty((6, 6))
+    Md = np.empty((6, 6))
+    it = 0
+    converged = False
+    sfg = 0.0
+    dg = 1.0
+    while it < max_iter:
+        it += 1
+        sg = 0.0
+        sgg = 0.0
+        for k in range(N):
+            i = XI[k, 0]
+            j = XI[k, 1]
+            xw = x0 + p[0] + (1.0 + p[1]) * i + p[2] * j + 0.5 * p[3] * i * i + p[4] * i * j + 0.5 * p[5] * j * j
+            yw = y0 + p[6] + p[7] * i + (1.0 + p[8]) * j + 0.5 * p[9] * i * i + p[10] * i * j + 0.5 * p[11] * j * j
+            if not _probe(bad, xw, yw, W_img, H_img):
+                return
+            v = _bs_eval(coef, xw, yw)
+            g[k] = v
+            sg += v
+            sgg += v * v
+        gm = sg / N
+        dg2 = sgg - N * gm * gm
+        if dg2 <= 1e-12 * max(sgg, 1e-300) or dg2 <= 0.0:
+            return
+        dg = math.sqrt(dg2)
+        ratio = df / dg
+        Jg = J.T @ g
+        sfg = 0.0
+        for k in range(N):
+            sfg += f[k] * g[k]
+        bvec = -(Jf - ratio * (Jg - gm * SJ))
+        dp = np.linalg.solve(Hm, bvec)
+        _warp6(p, Mp)
+        _warp6(dp, Md)
+        Mn = Mp @ np.linalg.inv(Md)
+        p[0] = Mn[3, 5]
+        p[1] = Mn[3, 3] - 1.0
+        p[2] = Mn[3, 4]
+        p[3] = 2.0 * Mn[3, 0]
+        p[4] = Mn[3, 1]
+        p[5] = 2.0 * Mn[3, 2]
+        p[6] = Mn[4, 5]
+        p[7] = Mn[4, 3]
+        p[8] = Mn[4, 4] - 1.0
+        p[9] = 2.0 * Mn[4, 0]
+        p[10] = Mn[4, 1]
+        p[11] = 2.0 * Mn[4, 2]
+        step = math.sqrt(dp[0] ** 2 + dp[6] ** 2 + M * M * (dp[1] ** 2 + dp[2] ** 2 + dp[7] ** 2 + dp[8] ** 2)
+                         + 0.25 * M ** 4 * (dp[3] ** 2 + dp[5] ** 2 + dp[9] ** 2 + dp[11] ** 2)
+                         + M ** 4 * (dp[4] ** 2 + dp[10] ** 2))
+        if step < tol:
+            converged = True
+            break
+        if abs(p[0] - p_in[0]) > M or abs(p[6] - p_in[6]) > M:
+            return
+    if not converged:
+        return
+    zncc = sfg / (df * dg)
+    ssr = max(2.0 * df2 * (1.0 - zncc), 0.0)
+    e0 = np.zeros(_NP2)
+    e0[0] = 1.0
+    hinv0 = np.linalg.solve(Hm, e0)
+    var_r = ssr / (N - _NP2)
+    for k in range(_NP2):
+        p_out[k] = p[k]
+    res[0] = zncc
+    res[1] = math.sqrt(max(var_r * hinv0[0], 0.0))
+    res[2] = it
+    res[3] = 1.0
+
+
+@nb.njit(cache=True, parallel=True)
+def icgn2_points(f_img, gx_img, gy_img, coef, bad, xs, ys, p_init, M, max_iter, tol):
+    """Second-order IC-GN at many points in parallel. Returns p (N, 12) and res (N, 4)."""
+    n = xs.size
+    P = np.empty((n, _NP2))
+    R = np.empty((n, 4))
+    for k in nb.prange(n):
+        _icgn2_one(f_img, gx_img, gy_img, coef, bad, xs[k], ys[k], p_init[k], M, max_iter, tol, P[k], R[k])
+    return P, R
+
+
 _POOL: ThreadPoolExecutor | None = None
 
 
@@ -430,7 +606,7 @@ class DICResult:
 def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset: int = 31, step: int = 4,
               min_zncc: float = 0.8, max_sigma_px: float = 0.1, max_iter: int = 30, tol: float = 1e-4,
               seed: np.ndarray | None = None, seed_block: int = 5, dense: bool = True,
-              v0_px: float = 0.0, curvature_correction: bool = False) -> DICResult:
+              v0_px: float = 0.0, shape_order: int = 1) -> DICResult:
     """Subset stereo-DIC of a rectified pair on a grid with spacing ``step`` px.
 
     Parameters
@@ -447,17 +623,16 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
     v0_px : expected row offset of the right view (right y = left y + v0), e.g. a rectification
         residual; the SGBM seed is computed on the right image shifted by round(v0) rows and
         IC-GN starts from v = v0.
-    curvature_correction : remove the leading-order bias of the first-order shape function on a
-        curved surface (default off). A first-order warp fitted to a disparity field with curvature
-        d'' returns d + ½(d_xx⟨Δx²⟩ + d_yy⟨Δy²⟩) at the subset centre (the intercept of a straight
-        line least-squares fitted to a parabola), ⟨·⟩ weighted by the IC-GN weights g_x² of the
-        reference subset. With it on, d_xx and d_yy are taken from quadratic Savitzky–Golay fits
-        over the widest valid window of 7 / 5 / 3 grid points per axis and that term is subtracted
-        wherever such a window is valid and smooth (|Δ²d| ≤ 0.5 px: no step edge); other points
-        are left as measured. See docs/stereo.md ("Curvature bias of precise mode").
+    shape_order : 1 (default) or 2. With 2, every converged point is refined by second-order IC-GN
+        (12 parameters, Gao et al. 2015), which follows a curved disparity field across the
+        subset: the first-order warp returns d + ½(d_xx⟨Δx²⟩ + d_yy⟨Δy²⟩) there (the intercept
+        of a line fitted to a parabola), e.g. −42 µm on the twin gauge pin's radius at 21 px.
+        It costs ≈ 2× the random error on flat parts (docs/stereo.md, "Curvature bias").
     """
     if subset < 5 or subset % 2 == 0:
         raise InputError("subset", f"must be an odd size ≥ 5 px, got {subset}")
+    if shape_order not in (1, 2):
+        raise InputError("shape_order", f"must be 1 or 2, got {shape_order}")
     if step < 1:
         raise InputError("step", f"must be ≥ 1 px, got {step}")
     fl = np.asarray(left, np.float64)
@@ -550,15 +725,24 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
     run(k, p0)
     n_prop = _propagate(P, Rres, GX, GY, fl_masked, gx, gy, coef_r, bad, M, max_iter, tol, min_zncc, max_sigma_px,
                         textured)
+    if shape_order == 2:
+        # second-order refinement of every converged point from its first-order warp (Gao et al.
+        # 2015): the ½u_xx Δx² terms follow a curved disparity field across the subset
+        k2 = np.flatnonzero(Rres[:, 3] > 0)
+        if k2.size:
+            q0 = np.zeros((k2.size, _NP2))
+            q0[:, 0:3] = P[k2, 0:3]
+            q0[:, 6:9] = P[k2, 3:6]
+            Q, R2 = icgn2_points(fl_masked, gx, gy, coef_r, bad, gxf[k2], gyf[k2], q0, M, max_iter, tol)
+            P[k2, 0] = Q[:, 0]
+            P[k2, 3] = Q[:, 6]
+            Rres[k2] = R2
     zncc = Rres[:, 0].reshape(ny, nx)
     sig = Rres[:, 1].reshape(ny, nx)
     d = -P[:, 0].reshape(ny, nx)
     ok = (Rres[:, 3].reshape(ny, nx) > 0) & (zncc >= min_zncc) & (sig <= max_sigma_px) & np.isfinite(d)
     ok &= (d >= min_disparity - 1.0) & (d <= max_disparity + 1.0)
-    gd = np.where(ok, d, np.nan)
-    if curvature_correction:
-        gd = _curvature_corrected(gd, gx, GX, GY, M, step)
-    gd = gd.astype(np.float32)
+    gd = np.where(ok, d, np.nan).astype(np.float32)
     gc = np.where(ok, np.clip(zncc, 0.0, 1.0), 0.0).astype(np.float32)
     gs = np.where(ok, sig, np.nan).astype(np.float32)
     gv = np.where(ok, P[:, 3].reshape(ny, nx), np.nan).astype(np.float32)
@@ -568,49 +752,6 @@ def match_dic(left, right, min_disparity: float, max_disparity: float, *, subset
     else:
         dd = dc = ds = None
     return DICResult(dd, dc, ds, gxs, gys, gd, gc, gs, gv, n_prop)
-
-
-def _curvature_corrected(gd: np.ndarray, gx: np.ndarray, GX, GY, M: int, step: int) -> np.ndarray:
-    """Grid disparity minus the first-order shape-function bias ½(d_xx⟨Δx²⟩ + d_yy⟨Δy²⟩).
-
-    ⟨Δx²⟩ = Σ g_x² i² / Σ g_x² over the (2M+1)² reference subset (g_x: the left image's x-gradient,
-    the weight of the u-parameters in the IC-GN Hessian), likewise ⟨Δy²⟩ with j². d_xx, d_yy are
-    second-derivative Savitzky–Golay fits (quadratic) over the widest of 7 / 5 / 3 grid points
-    (spacing ``step`` px) whose window is all valid with |Δ²d| ≤ 0.5 px (no step edge, which is
-    not a curvature); where none is, that axis is not corrected.
-    """
-    w = gx * gx
-    offs = np.arange(-M, M + 1, dtype=np.float64)
-    box = np.ones(2 * M + 1)
-    s0 = ndimage.correlate1d(ndimage.correlate1d(w, box, axis=1, mode="constant"), box, axis=0, mode="constant")
-    sxx = ndimage.correlate1d(ndimage.correlate1d(w, offs ** 2, axis=1, mode="constant"), box, axis=0,
-                              mode="constant")
-    syy = ndimage.correlate1d(ndimage.correlate1d(w, box, axis=1, mode="constant"), offs ** 2, axis=0,
-                              mode="constant")
-    den = np.maximum(s0[GY, GX], 1e-300)
-    mx2 = sxx[GY, GX] / den
-    my2 = syy[GY, GX] / den
-    # d_xx, d_yy: Savitzky–Golay quadratic fit (second-derivative coefficients) over the widest
-    # of 7 / 5 / 3 grid points whose window is valid (noise gain 0.22 / 0.53 / 2.4 × σ_d / step²)
-    lap3 = {}
-    for axis in (0, 1):
-        l3 = np.full_like(gd, np.inf)
-        c, a, b = [slice(None)] * 2, [slice(None)] * 2, [slice(None)] * 2
-        c[axis], a[axis], b[axis] = slice(1, -1), slice(2, None), slice(None, -2)
-        l3[tuple(c)] = np.abs(gd[tuple(a)] - 2.0 * gd[tuple(c)] + gd[tuple(b)])
-        lap3[axis] = np.where(np.isfinite(l3), l3, np.inf)
-    corr = np.zeros_like(gd)
-    for axis, m2 in ((1, mx2), (0, my2)):
-        d2 = np.full_like(gd, np.nan)
-        for K in _SG_POINTS:
-            h = K // 2
-            # every point of the window valid and no step edge (|Δ²d| > 0.5 px) inside it
-            worst = ndimage.maximum_filter1d(lap3[axis], 2 * h - 1, axis=axis, mode="constant", cval=np.inf)
-            use = np.isnan(d2) & (worst <= 0.5)
-            sg = savgol_coeffs(K, 2, deriv=2, use="dot") / step ** 2
-            d2 = np.where(use, ndimage.correlate1d(np.nan_to_num(gd), sg, axis=axis, mode="constant"), d2)
-        corr += np.where(np.isfinite(d2), 0.5 * d2 * m2, 0.0)
-    return gd - corr
 
 
 def _grid_to_dense(g: np.ndarray, gxs, gys, H, W) -> np.ndarray:

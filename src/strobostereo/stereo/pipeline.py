@@ -137,7 +137,7 @@ def match(left, right, min_disparity: float = 0.0, max_disparity: float = 64.0, 
         grid = dict(grid_x=out.grid_x, grid_y=out.grid_y, grid_disparity_px=out.grid_disparity_px,
                     grid_confidence=out.grid_confidence, grid_sigma_px=out.grid_sigma_px,
                     meta={"step": int(kw.get("step", 4)), "subset": int(kw.get("subset", 31)),
-                          "n_propagated": out.n_propagated})
+                          "shape_order": int(kw.get("shape_order", 1)), "n_propagated": out.n_propagated})
     else:
         try:
             from strobostereo.stereo.patchmatch import match_patchmatch

@@ -1,9 +1,10 @@
-"""Curvature bias of the first-order subset shape function and its optional correction.
+"""Curvature bias of the first-order subset shape function and the second-order option.
 
 A first-order warp fitted to a disparity field d(x) = d₀ + ½c·x² returns d₀ + ½c⟨x²⟩ at the
-subset centre (docs/stereo.md, "Curvature bias of precise mode"); ``curvature_correction=True``
-in :func:`match_dic` subtracts that term. Checked on a synthetic quadratic field and on the twin's
-gauge pin (LS cylinder radius vs truth, exact calibration).
+subset centre (docs/stereo.md, "Curvature bias of precise mode"); ``shape_order=2`` in
+:func:`match_dic` (second-order IC-GN, Gao et al. 2015) follows the curvature. Checked on a
+synthetic quadratic field and on the twin's gauge pin (LS cylinder radius vs truth, exact
+calibration).
 """
 
 import numpy as np
@@ -33,8 +34,8 @@ def _pair(c: float, d0: float = 20.0):
     return left, right, d_of
 
 
-def _grid_error(left, right, d_of, subset, cc):
-    r = match_dic(left, right, 0.0, 40.0, subset=subset, step=4, curvature_correction=cc, dense=False)
+def _grid_error(left, right, d_of, subset, order):
+    r = match_dic(left, right, 0.0, 40.0, subset=subset, step=4, shape_order=order, dense=False)
     GX, GY = np.meshgrid(r.grid_x, r.grid_y)
     e = r.grid_disparity_px - d_of(GX)
     m = (np.abs(GX - X0) < 60) & (GY > 25) & (GY < H - 25)
@@ -46,21 +47,33 @@ def test_first_order_bias_matches_half_curvature_times_second_moment_and_is_remo
     left, right, d_of = _pair(c)
     M = 10  # 21 px subsets
     model = 0.5 * c * M * (M + 1) / 3  # ½c⟨x²⟩, ⟨x²⟩ of a uniform (2M+1) px subset
-    bias, _ = _grid_error(left, right, d_of, 2 * M + 1, False)
+    bias, _ = _grid_error(left, right, d_of, 2 * M + 1, 1)
     assert abs(bias - model) < 0.1 * abs(model)
-    bias_c, _ = _grid_error(left, right, d_of, 2 * M + 1, True)
-    assert abs(bias_c) < 0.1 * abs(model)
+    bias2, std2 = _grid_error(left, right, d_of, 2 * M + 1, 2)
+    assert abs(bias2) < 0.02 * abs(model)
+    assert std2 < 0.005
 
 
-def test_correction_leaves_a_flat_field_alone():
-    left, right, d_of = _pair(0.0)
-    b0, s0 = _grid_error(left, right, d_of, 21, False)
-    b1, s1 = _grid_error(left, right, d_of, 21, True)
-    assert abs(b1) < 0.003
-    assert s1 < 1.5 * s0 + 1e-4
+def test_second_order_keeps_an_affine_field():
+    """Constant-gradient disparity (a tilted plane): both orders agree to < 0.002 px."""
+    rng = np.random.default_rng(1)
+    left = ndimage.gaussian_filter(rng.standard_normal((H, W)), 1.2)
+    left = (left - left.min()) / np.ptp(left) * 200 + 20
+    yy, xx = np.mgrid[0:H, 0:W].astype(float)
+    # d(x) = 10 + 0.02·x: right x = x − d(x) ⇒ left x = (x_r + 10) / 0.98
+    right = ndimage.map_coordinates(left, [yy, (xx + 10.0) / 0.98], order=3, mode="mirror")
+    for order in (1, 2):
+        r = match_dic(left, right, 0.0, 30.0, subset=21, step=4, shape_order=order, dense=False)
+        GX, GY = np.meshgrid(r.grid_x, r.grid_y)
+        xl = GX.astype(float)
+        e = r.grid_disparity_px - (10.0 + 0.02 * xl)
+        m = (GX > 30) & (GX < W - 60) & (GY > 25) & (GY < H - 25)
+        assert np.isfinite(e[m]).mean() > 0.95
+        assert abs(np.nanmean(e[m])) < 0.002, order
+        assert np.nanstd(e[m]) < 0.005, order
 
 
-def test_gauge_pin_radius_bias_drops_with_curvature_correction():
+def test_gauge_pin_radius_bias_drops_with_second_order():
     from strobostereo.pipeline.demo import analyse_gauge_pin
     from strobostereo.stereo import StereoReconstructor
     from strobostereo.twin import load_rig, make_scene
@@ -71,22 +84,23 @@ def test_gauge_pin_radius_bias_drops_with_curvature_correction():
     fr = render_frame(rig, sc, 0.0, supersample=3)
     w2l = load_rig("default").calibration().meta["world_to_left"]
     err = {}
-    for cc in (False, True):
+    for order in (1, 2):
         rec = StereoReconstructor(rig.calibration(), "precise", depth_range_mm=(120.0, 165.0), step=4, subset=21,
-                                  curvature_correction=cc)(fr.pair)
+                                  shape_order=order)(fr.pair)
         an = analyse_gauge_pin(rec.cloud, sc.truth, w2l)
         assert an["ok"], an
-        err[cc] = an["radius_error_um"]
-    # measured on this render: −63.5 µm without, −21 µm with (docs/stereo.md)
-    assert err[False] < -40.0
-    assert abs(err[True]) < 0.5 * abs(err[False])
-    assert abs(err[True]) < 30.0
+        err[order] = an["radius_error_um"]
+        assert rec.disparity.meta["shape_order"] == order
+    # measured on this render: −63.5 µm first order, −6.4 µm second order (docs/stereo.md)
+    assert err[1] < -40.0
+    assert abs(err[2]) < 0.25 * abs(err[1])
+    assert abs(err[2]) < 15.0
 
 
-@pytest.mark.parametrize("bad", [4, 0])
-def test_subset_checks_unchanged(bad):
+@pytest.mark.parametrize("order", [0, 3])
+def test_bad_shape_order_is_an_input_error(order):
     from strobostereo.core.errors import InputError
 
     left, right, _ = _pair(0.0)
-    with pytest.raises(InputError):
-        match_dic(left, right, 0.0, 40.0, subset=bad, curvature_correction=True)
+    with pytest.raises(InputError, match="shape_order"):
+        match_dic(left, right, 0.0, 40.0, subset=21, shape_order=order)
