@@ -91,10 +91,18 @@ def test_gauge_pin_radius_bias_drops_with_second_order():
         assert an["ok"], an
         err[order] = an["radius_error_um"]
         assert rec.disparity.meta["shape_order"] == order
-    # measured on this render: −63.5 µm first order, −6.4 µm second order (docs/stereo.md)
-    assert err[1] < -40.0
-    assert abs(err[2]) < 0.25 * abs(err[1])
-    assert abs(err[2]) < 15.0
+    # the same LS cylinder on the twin's per-pixel depth truth of this frame: the reference for
+    # the matching error (a ±50° arc of the formed pin does not fit to its mean radius: ≈ −8 µm)
+    from strobostereo.twin.checks import left_points_mm
+
+    class _Truth:
+        xyz_mm = left_points_mm(fr, rig).reshape(-1, 3)
+
+    ref = analyse_gauge_pin(_Truth, sc.truth, w2l)["radius_error_um"]
+    # measured on this render: −63.5 µm first order, −6.4 µm second order, −8.0 µm truth points
+    assert err[1] - ref < -40.0
+    assert abs(err[2] - ref) < 4.0
+    assert abs(err[2] - ref) < 0.1 * abs(err[1] - ref)
 
 
 @pytest.mark.parametrize("order", [0, 3])
