@@ -116,6 +116,9 @@ class FirmwareEmulator:
                 self._send(f"ERR E02 unknown command {verb}")
                 return
             self._send(reply(*args))
+            t = self._fire_thread
+            if verb.upper() == "ARM" and t is not None and t.ident is None:
+                t.start()
         except (TypeError, ValueError) as e:
             self._send(f"ERR E03 bad argument {verb}: {e}".replace("*", "").replace("$", ""))
 
@@ -172,14 +175,15 @@ class FirmwareEmulator:
         self._t_arm = self._vt  # EVT FIRE times are µs since ARM, as on the board
         self.state = "ARMED"
         self._disarm.clear()
+        # started by _handle only after "OK ARM" is on the wire: on the board the reply always
+        # precedes the first flash (which waits for the index pulse), so no FIRE may overtake it
         self._fire_thread = threading.Thread(target=self._fire_loop, name="fw-fire", daemon=True)
-        self._fire_thread.start()
         return f"OK ARM {len(self.table)}"
 
     def _cmd_DISARM(self):
         self._disarm.set()
         t = self._fire_thread
-        if t is not None and t is not threading.current_thread():
+        if t is not None and t.ident is not None and t is not threading.current_thread():
             t.join(timeout=5)
         self.state = "IDLE"
         return "OK DISARM"

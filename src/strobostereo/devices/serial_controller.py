@@ -108,6 +108,8 @@ class SerialStrobeController(StrobeControllerBase):
             try:
                 reply = self._replies.get(timeout=self.timeout_s)
             except queue.Empty:
+                if self._dead:  # the port went away while we waited: a disconnect, not a mute device
+                    raise DeviceDisconnected(self.name, self._dead) from None
                 raise DeviceError(f"{self.name}: no reply to '{body.split()[0]}' within {self.timeout_s} s") from None
         if reply.startswith("ERR"):
             raise DeviceError(f"{self.name}: '{body}' refused: {reply[4:]}")
