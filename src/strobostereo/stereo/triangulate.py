@@ -40,26 +40,33 @@ def reproject(x: np.ndarray, y: np.ndarray, d: np.ndarray, rect: Rectification
     return Xr @ R1t.T, dXr @ R1t.T  # row-vector form of X_left = R1ᵀ X_rect
 
 
+@nb.njit(cache=True, inline="always")
+def _store_point(xyz, sig_z, i, j, dv, rb, rd, w0, wd, sd):
+    """X = (rb + d·rd) / (w0 + d·wd) at (i, j); σ_Z = |∂Z/∂d|·σ_d = |(rd_z − Z·wd) / w|·σ_d.
+
+    Returns False (and stores NaN) where d is not finite or the ray is at infinity."""
+    ww = w0 + dv * wd
+    if not np.isfinite(dv) or ww == 0.0:
+        xyz[i, j, 0] = np.nan
+        xyz[i, j, 1] = np.nan
+        xyz[i, j, 2] = np.nan
+        sig_z[i, j] = np.nan
+        return False
+    z = (rb[i, j, 2] + dv * rd[2]) / ww
+    xyz[i, j, 0] = (rb[i, j, 0] + dv * rd[0]) / ww
+    xyz[i, j, 1] = (rb[i, j, 1] + dv * rd[1]) / ww
+    xyz[i, j, 2] = z
+    sig_z[i, j] = abs((rd[2] - z * wd) / ww) * sd
+    return True
+
+
 @nb.njit(cache=True)  # serial: memory-bound, and thread start-up costs more than it saves on 2 cores
 def _triangulate_grid(d, rb, rd, w0, wd, sig_d, xyz, sig_z):
     """X = (rb + d·rd) / (w0 + d·wd) per pixel; σ_Z = |∂Z/∂d|·σ_d (see module docstring)."""
     h, w = d.shape
     for i in range(h):
         for j in range(w):
-            dv = d[i, j]
-            ww = w0[i, j] + dv * wd
-            if not np.isfinite(dv) or ww == 0.0:
-                xyz[i, j, 0] = np.nan
-                xyz[i, j, 1] = np.nan
-                xyz[i, j, 2] = np.nan
-                sig_z[i, j] = np.nan
-                continue
-            z = (rb[i, j, 2] + dv * rd[2]) / ww
-            xyz[i, j, 0] = (rb[i, j, 0] + dv * rd[0]) / ww
-            xyz[i, j, 1] = (rb[i, j, 1] + dv * rd[1]) / ww
-            xyz[i, j, 2] = z
-            # ∂Z/∂d = (rd_z − Z·wd) / w
-            sig_z[i, j] = abs((rd[2] - z * wd) / ww) * sig_d[i, j]
+            _store_point(xyz, sig_z, i, j, d[i, j], rb, rd, w0[i, j], wd, sig_d[i, j])
 
 
 @nb.njit(cache=True, inline="always", fastmath={"contract", "arcp", "reassoc"})
@@ -83,21 +90,12 @@ def _sample_triangulate(disp, conf, sig, has_sig, mx, my, rb, rd, w0, wd, xyz, s
             x = mx[i, j]
             y = my[i, j]
             dv = _bil(disp, x, y)
-            ww = w0[i, j] + dv * wd
-            if not np.isfinite(dv) or ww == 0.0:
-                xyz[i, j, 0] = np.nan
-                xyz[i, j, 1] = np.nan
-                xyz[i, j, 2] = np.nan
-                sig_z[i, j] = np.nan
+            sd = _bil(sig, x, y) if has_sig else np.nan
+            if not _store_point(xyz, sig_z, i, j, dv, rb, rd, w0[i, j], wd, sd):
                 conf_out[i, j] = 0.0
                 continue
-            z = (rb[i, j, 2] + dv * rd[2]) / ww
-            xyz[i, j, 0] = (rb[i, j, 0] + dv * rd[0]) / ww
-            xyz[i, j, 1] = (rb[i, j, 1] + dv * rd[1]) / ww
-            xyz[i, j, 2] = z
             c = _bil(conf, x, y)
             conf_out[i, j] = c if np.isfinite(c) else 0.0
-            sig_z[i, j] = abs((rd[2] - z * wd) / ww) * _bil(sig, x, y) if has_sig else np.nan
 
 
 @nb.njit(cache=True)
@@ -145,21 +143,12 @@ def _sample_triangulate_plan(disp, conf, sig, has_sig, idx, txs, tys, rb, rd, w0
             tx = txs[i, j]
             ty = tys[i, j]
             dv = _bil_flat(d, k, nx, tx, ty)
-            ww = w0[i, j] + dv * wd
-            if not np.isfinite(dv) or ww == 0.0:
-                xyz[i, j, 0] = np.nan
-                xyz[i, j, 1] = np.nan
-                xyz[i, j, 2] = np.nan
-                sig_z[i, j] = np.nan
+            sd = _bil_flat(sg, k, nx, tx, ty) if has_sig else np.nan
+            if not _store_point(xyz, sig_z, i, j, dv, rb, rd, w0[i, j], wd, sd):
                 conf_out[i, j] = 0.0
                 continue
-            z = (rb[i, j, 2] + dv * rd[2]) / ww
-            xyz[i, j, 0] = (rb[i, j, 0] + dv * rd[0]) / ww
-            xyz[i, j, 1] = (rb[i, j, 1] + dv * rd[1]) / ww
-            xyz[i, j, 2] = z
             c = _bil_flat(cf, k, nx, tx, ty)
             conf_out[i, j] = c if np.isfinite(c) else 0.0
-            sig_z[i, j] = abs((rd[2] - z * wd) / ww) * _bil_flat(sg, k, nx, tx, ty) if has_sig else np.nan
 
 
 class GridTriangulator:
