@@ -85,3 +85,16 @@ def test_runstore_roundtrip_and_resume(tmp_path):
     assert read_manifest(tmp_path / "run").frames[1].encoder_count == 455
     with pytest.raises(InputError, match="already holds a run"):
         RunWriter.create(tmp_path / "run")
+
+
+def test_atomic_writes_get_normal_permissions(tmp_path):
+    """mkstemp makes 0600 files; results must get the usual umask-based mode (e.g. 0644)."""
+    import os
+    import stat
+
+    from strobostereo.io.atomic import _UMASK, write_text_atomic
+
+    p = write_text_atomic(tmp_path / "r.json", "{}")
+    assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~_UMASK
+    assert stat.S_IMODE(p.stat().st_mode) & 0o044 == 0o044 or _UMASK & 0o044
+    assert os.path.getsize(p) == 2
