@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from strobostereo.cli.app import app, console, progress
+from strobostereo.cli.app import app, err_console, console, progress
 from strobostereo.core.errors import InputError
 
 
@@ -47,6 +47,7 @@ def simulate_cmd(
 
     r = load_rig(rig, scale=None if scale == 1.0 else scale)
     sc = make_scene(scene, **_parse_params(param))
+    _warn_dark_uv(sc, lighting)
     with progress() as p:
         task = p.add_task(f"rendering {scene}", total=frames)
         run = simulate(sc, out, frames=frames, rpm=rpm, pulse_us=pulse_us, lighting=lighting, seed=seed, rig=r,
@@ -57,3 +58,14 @@ def simulate_cmd(
         typer.echo(json.dumps(summary))
     else:
         console.print(f"wrote {frames} frame pairs of '{scene}' to {run} (truth: {run / 'truth.json'})")
+
+
+def _warn_dark_uv(sc, lighting: str) -> None:
+    """Under UV the long-pass filter passes only fluorescence: a bare part renders (correctly) black."""
+    from strobostereo.twin.render import MATERIAL_TABLE
+
+    material = getattr(sc, "material", None) or sc.params.get("material")
+    if lighting == "uv" and material in MATERIAL_TABLE and MATERIAL_TABLE[material][4] == 0.0:
+        err_console.print(f"[yellow]warning:[/] lighting 'uv' on material '{material}', which does not fluoresce: "
+                          "the filtered images will be nearly black (use -p material=fluorescent for FSS)",
+                          highlight=False, soft_wrap=True)
