@@ -172,6 +172,9 @@ def reconstruct_cmd(
         "row_offset_px": rec.meta.get("row_offset_px"),
         "calibration_fits_images": rec.meta.get("calibration_fits_images"),
     }
+    if rec.meta.get("calibration_fits_images") is None:
+        err_console.print("[yellow]warning:[/] too little texture in the rectified pair to check that the calibration "
+                          "fits these images (dark or textureless frames)", highlight=False, soft_wrap=True)
     if rec.meta.get("calibration_fits_images") is False:
         err_console.print(f"[yellow]warning:[/] the rectified views are offset by {rec.meta['row_offset_px']:.1f} px "
                           "across the epipolar lines: the calibration does not fit these images", highlight=False)

@@ -371,14 +371,14 @@ def run_demo(out_dir: str | os.PathLike, *, scene: str = "discs", scale: float =
                "valid_fraction": float(rec.depth.valid.mean()),
                "low_confidence_fraction": float(rec.low_confidence_fraction),
                "sigma_depth_um": 1e3 * float(np.nanmedian(sig)) if sig is not None and np.isfinite(sig).any() else None,
-               "calibration_fits_images": bool(rec.meta.get("calibration_fits_images", True)),
+               "calibration_fits_images": rec.meta.get("calibration_fits_images"),  # None: not checkable
                "analysis": _strip(an), "analysis_exact_calibration": _strip(an_exact)}
         per_frame.append(row)
         if first is None:
             first = (pair, rec, an)
         _tick(on_progress, "reconstruct + analyse", i + 1, len(pairs))
     timings["reconstruct_analyse"] = time.perf_counter() - t
-    if any(not f["calibration_fits_images"] for f in per_frame):
+    if any(f["calibration_fits_images"] is False for f in per_frame):
         notes.append("the calibration from step 1 does not rectify some frames (row offset ≥ 1 px): depths are suspect")
 
     measurements = _aggregate(scene, per_frame, sc.truth)

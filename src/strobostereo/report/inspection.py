@@ -174,7 +174,7 @@ def _frames_section(frames, scene) -> Section:
             extra = [_f(a.get("residual_rms_um")), _f(a.get("radius_error_um"), "{:+.1f}")]
         rows.append([f["frame"], _f(f["angle_deg"], "{:.2f}"), _f(100 * f["valid_fraction"], "{:.1f} %"),
                      _f(100 * f["low_confidence_fraction"], "{:.1f} %"), _f(f["sigma_depth_um"]), *extra])
-        bad.append(not a.get("ok") or not f["calibration_fits_images"])
+        bad.append(not a.get("ok") or f["calibration_fits_images"] is False)
     hdr = ["frame", "angle (°)", "valid", "low confidence", "median σ_z (µm)"]
     hdr += ["base plane rms (µm)", "pad errors (µm)"] if scene == "discs" else ["residual rms (µm)", "radius error (µm)"]
     return Section("4. Reconstruction quality per frame", table=Table(hdr, rows, bad),

@@ -31,6 +31,9 @@ MODES = ("fast", "precise", "quality")
 OUTPUT_GRIDS = ("unrectified", "rectified")
 LOW_CONFIDENCE = 0.5  # a pixel below this confidence counts as low-confidence
 
+#: below this phase-correlation peak the row-offset check of a pair is reported as not possible
+MIN_PHASE_RESPONSE = 0.1
+
 
 @dataclass(frozen=True)
 class MatchResult:
@@ -249,6 +252,7 @@ class StereoReconstructor:
         self._tri_rect = None
         self._calls = 0
         self._last_across = 0.0
+        self._last_response = 1.0
         self._matcher = None
         self._matcher_key = None
         self.rect = rectification or rectify_stereo(calib)
@@ -319,7 +323,8 @@ class StereoReconstructor:
         fl = cv2.pyrDown(cv2.pyrDown(fl)).astype(np.float32)
         fr = cv2.pyrDown(cv2.pyrDown(fr)).astype(np.float32)
         win = cv2.createHanningWindow(fl.shape[::-1], cv2.CV_32F)
-        (sx, sy), _ = cv2.phaseCorrelate(fr, fl, win)  # left(x, y) ≈ right(x − sx, y − sy)
+        (sx, sy), resp = cv2.phaseCorrelate(fr, fl, win)  # left(x, y) ≈ right(x − sx, y − sy)
+        self._last_response = float(resp)
         sx, sy = 4.0 * sx, 4.0 * sy
         return (float(sy), float(sx)) if self.rect.vertical else (float(sx), float(sy))
 
@@ -338,7 +343,10 @@ class StereoReconstructor:
         if vertical:  # epipolar lines along columns: match the transposed pair
             rl, rr, in_view = rl.T.copy(), rr.T.copy(), in_view.T.copy()
         kw = dict(self.match_kw)
-        residual = abs(across) >= self.max_row_offset_px
+        # a weak phase-correlation peak (dark or textureless frames: ~0.02 against 0.3–0.7 on
+        # speckle) says nothing about the rows: report the check as not possible, not as a misfit
+        row_check = self._last_response >= MIN_PHASE_RESPONSE
+        residual = row_check and abs(across) >= self.max_row_offset_px
         if residual and self.follow_row_offset:
             # the calibration does not rectify these images; follow the offset so that matching
             # still works, and say so in meta (triangulated depth is then not trustworthy)
@@ -361,8 +369,9 @@ class StereoReconstructor:
         if vertical:
             res = _transpose_result(res)
         rec = self.triangulate(res)
-        rec.meta["row_offset_px"] = -across
-        rec.meta["calibration_fits_images"] = not residual
+        rec.meta["row_offset_px"] = -across if row_check else float("nan")
+        rec.meta["calibration_fits_images"] = (not residual) if row_check else None
+        rec.meta["row_check_response"] = self._last_response
         return rec
 
     def triangulate(self, res: MatchResult) -> Reconstruction:
