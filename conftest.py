@@ -10,8 +10,17 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 REPO = Path(__file__).resolve().parent
+
+
+# CI runs the property tests on a fixed example sequence (derandomize), so a landing is not decided by
+# the draw of the day; locally they keep exploring new examples. A counterexample found locally is
+# kept as an explicit test (e.g. form/tests/test_cylinder.py::test_micy_known_uncertified_case).
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 def _data_root() -> Path | None:

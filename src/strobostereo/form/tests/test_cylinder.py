@@ -199,3 +199,14 @@ def test_minimax_cylinder_properties(n_sec, n_pt, half, k, seed):
             pert = a + step * rng.standard_normal((30, 4)) * [1, 1, 1 / half, 1 / half]
             assert all(f(fun(x)[0]) >= f0 - 1e-12 for x in pert), ref
     assert zone["MZCY"] <= min(zone.values()) + 1e-9
+
+
+@pytest.mark.xfail(strict=True, reason="known limitation: the MICY solver does not reach a certified optimum on this "
+                                       "short, strongly tilted 4-lobe cylinder (found by hypothesis); it reports "
+                                       "certified=False rather than a silent wrong number")
+def test_micy_known_uncertified_case():
+    rng = np.random.default_rng(3659)
+    xyz, *_ = make_cylinder(n_sec=7, n_pt=73, half=2.0, d=tuple(rng.standard_normal(3)),
+                            A=float(rng.uniform(0, 0.01)), k=4)
+    xyz = xyz + float(rng.uniform(1e-5, 1e-3)) * rng.standard_normal(xyz.shape)
+    assert reference_cylinder(xyz, "MICY").certified
