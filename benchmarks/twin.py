@@ -21,7 +21,7 @@ from rich.table import Table
 
 from strobostereo.twin import load_rig, make_scene, render_frame
 from strobostereo.twin import _kernels as K
-from strobostereo.twin.checks import residual_shift_px, warp_right_to_left
+from strobostereo.twin.checks import plain_opencv_board_calibration, residual_shift_px, warp_right_to_left
 
 console = Console()
 
@@ -141,35 +141,9 @@ def bench_warp(scale: float):
 
 
 def bench_calibration(scale: float, n_poses: int, noise: bool):
-    rig = load_rig("default", scale=scale)
-    sc = make_scene("board", n_poses=n_poses)
-    cal = rig.calibration()
-    cols, rows = sc.params["pattern"]
-    obj = np.zeros((rows * cols, 3), np.float32)
-    obj[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * sc.params["square_mm"]
-    objs, L, R = [], [], []
-    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-5)
-    for i in range(n_poses):
-        fr = render_frame(rig, sc, trigger_index=i, noise=noise, seed=i)
-        pts = []
-        for img in (fr.pair.left, fr.pair.right):
-            g8 = (img.astype(np.float32) * (255 / 4095)).astype(np.uint8)
-            f, c = cv2.findChessboardCorners(g8, (cols, rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
-            if not f:
-                break
-            pts.append(cv2.cornerSubPix(img.astype(np.float32), c, (5, 5), (-1, -1), crit))
-        if len(pts) == 2:
-            objs.append(obj)
-            L.append(pts[0])
-            R.append(pts[1])
-    size = rig.image_size
-    rl, Kl, dl, _, _ = cv2.calibrateCamera(objs, L, size, None, None)
-    rr, Kr, dr, _, _ = cv2.calibrateCamera(objs, R, size, None, None)
-    res = cv2.stereoCalibrate(objs, L, R, Kl, dl, Kr, dr, size, flags=cv2.CALIB_FIX_INTRINSIC,
-                              criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 200, 1e-10))
-    T = res[6]
-    return (len(objs), res[0], 100 * (Kl[0, 0] / cal.left.fx - 1), 100 * (Kr[0, 0] / cal.right.fx - 1),
-            float(np.linalg.norm(T) - cal.baseline_mm))
+    r = plain_opencv_board_calibration(load_rig("default", scale=scale), make_scene("board", n_poses=n_poses),
+                                       n_poses, noise=noise)
+    return (r["views"], r["rms_px"], r["fx_error_left_pct"], r["fx_error_right_pct"], r["baseline_error_mm"])
 
 
 def main():

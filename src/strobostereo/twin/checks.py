@@ -74,3 +74,45 @@ def residual_shift_px(left: np.ndarray, warped: np.ndarray, valid: np.ndarray, b
             s, *_ = np.linalg.lstsq(A, diff[sl].ravel(), rcond=None)
             out.append(s[:2])
     return np.array(out).reshape(-1, 2)
+
+
+def plain_opencv_board_calibration(rig, scene, n_poses: int, noise: bool = False) -> dict:
+    """Calibrate rendered ``board`` views with plain OpenCV (issue 6 must-show): the twin is
+    geometrically consistent when this recovers the rig's own fx and baseline.
+
+    Classic ``findChessboardCorners`` + ``cornerSubPix(5×5)``, ``calibrateCamera`` per camera,
+    ``stereoCalibrate(CALIB_FIX_INTRINSIC)``. Views where a camera misses the board are skipped.
+    Returns the number of views used, the stereo RMS (px), the fx errors (%) and the baseline error (mm).
+    """
+    import cv2
+
+    from strobostereo.twin.render import render_frame
+
+    cal = rig.calibration()
+    cols, rows = scene.params["pattern"]
+    obj = np.zeros((rows * cols, 3), np.float32)
+    obj[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * scene.params["square_mm"]
+    objs, L, R = [], [], []
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-5)
+    for i in range(n_poses):
+        fr = render_frame(rig, scene, trigger_index=i, noise=noise, seed=i)
+        pts = []
+        for img in (fr.pair.left, fr.pair.right):
+            g8 = (img.astype(np.float32) * (255 / 4095)).astype(np.uint8)
+            found, c = cv2.findChessboardCorners(g8, (cols, rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+            if not found:
+                break
+            pts.append(cv2.cornerSubPix(img.astype(np.float32), c, (5, 5), (-1, -1), crit))
+        if len(pts) == 2:
+            objs.append(obj)
+            L.append(pts[0])
+            R.append(pts[1])
+    size = rig.image_size
+    _, Kl, dl, _, _ = cv2.calibrateCamera(objs, L, size, None, None)
+    _, Kr, dr, _, _ = cv2.calibrateCamera(objs, R, size, None, None)
+    res = cv2.stereoCalibrate(objs, L, R, Kl, dl, Kr, dr, size, flags=cv2.CALIB_FIX_INTRINSIC,
+                              criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 200, 1e-10))
+    return {"views": len(objs), "rms_px": float(res[0]),
+            "fx_error_left_pct": 100 * (Kl[0, 0] / cal.left.fx - 1),
+            "fx_error_right_pct": 100 * (Kr[0, 0] / cal.right.fx - 1),
+            "baseline_error_mm": float(np.linalg.norm(res[6]) - cal.baseline_mm)}

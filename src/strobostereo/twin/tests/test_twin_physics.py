@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from strobostereo.twin import load_rig, make_scene, render_frame
-from strobostereo.twin.checks import residual_shift_px, warp_right_to_left
+from strobostereo.twin.checks import plain_opencv_board_calibration, residual_shift_px, warp_right_to_left
 
 
 @pytest.mark.parametrize("name", ["plate", "gauge-pin"])
@@ -33,33 +33,11 @@ def test_warp_right_into_left_through_true_depth(name):
 def test_calibrating_board_renders_recovers_the_rig():
     # issue 6: plain OpenCV on rendered boards recovers fx within 0.05 % and the baseline within 0.02 mm
     rig = load_rig("default", scale=0.375)
-    sc = make_scene("board", n_poses=10)
-    cal = rig.calibration()
-    cols, rows = sc.params["pattern"]
-    obj = np.zeros((rows * cols, 3), np.float32)
-    obj[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * sc.params["square_mm"]
-    objs, L, R = [], [], []
-    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-5)
-    for i in range(10):
-        fr = render_frame(rig, sc, trigger_index=i, noise=False)
-        pts = []
-        for img in (fr.pair.left, fr.pair.right):
-            g8 = (img.astype(np.float32) * (255 / 4095)).astype(np.uint8)
-            found, c = cv2.findChessboardCorners(g8, (cols, rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
-            assert found
-            pts.append(cv2.cornerSubPix(img.astype(np.float32), c, (5, 5), (-1, -1), crit))
-        objs.append(obj)
-        L.append(pts[0])
-        R.append(pts[1])
-    size = rig.image_size
-    _, Kl, dl, _, _ = cv2.calibrateCamera(objs, L, size, None, None)
-    _, Kr, dr, _, _ = cv2.calibrateCamera(objs, R, size, None, None)
-    res = cv2.stereoCalibrate(objs, L, R, Kl, dl, Kr, dr, size, flags=cv2.CALIB_FIX_INTRINSIC,
-                              criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 200, 1e-10))
-    T = res[6]
-    assert abs(Kl[0, 0] / cal.left.fx - 1) < 5e-4
-    assert abs(Kr[0, 0] / cal.right.fx - 1) < 5e-4
-    assert abs(np.linalg.norm(T) - cal.baseline_mm) < 0.02
+    r = plain_opencv_board_calibration(rig, make_scene("board", n_poses=10), 10, noise=False)
+    assert r["views"] == 10
+    assert abs(r["fx_error_left_pct"]) < 0.05
+    assert abs(r["fx_error_right_pct"]) < 0.05
+    assert abs(r["baseline_error_mm"]) < 0.02
 
 
 def test_glare_saturates_under_white_and_is_textured_under_uv():
