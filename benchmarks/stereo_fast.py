@@ -15,10 +15,16 @@ settings (3-way, block 5, P1 = 8·b², P2 = 32·b², uniqueness 10, disp12MaxDif
 * ``strobostereo fast, rectified grid``: the same with ``output_grid="rectified"``: depth and xyz
   (rotated into the left camera frame) on the rectified left grid, the grid the plain script's
   points are on — the like-for-like comparison.
+* ``strobostereo fast, reconstruct_many``: the default (unrectified-grid) reconstructor over the
+  18 pairs with ``StereoReconstructor.reconstruct_many(pairs, workers=2)``: the same per-pair
+  computation (asserted equal), with pairs overlapping in two threads.
+* ``plain cv2, 2 worker threads``: the plain script run over a 2-thread pool (one SGBM object
+  per thread), so that the threaded batch is also compared with a plain script threaded alike.
 
 Set-up that depends only on the calibration (maps, matcher) is done once, outside the timing, for
-both. The three are interleaved pair by pair, the order rotated every repeat; the best total of ``--repeats`` and the median per-repeat
-ratio are reported, and the accuracy of both against the true depth is printed too.
+every side. Each side runs the whole set of pairs in turn, the order of the sides rotated every
+repeat; the best total of ``--repeats`` and the median per-repeat ratio are reported, and the
+accuracy against the true depth is printed too.
 """
 
 from __future__ import annotations
@@ -26,7 +32,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -50,6 +58,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--pairs", type=int, default=18)
+    ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
     load0 = os.getloadavg()
     cal = make_rig(size=(640, 480), f=1200.0, baseline=40.0)
@@ -66,33 +75,45 @@ def main(argv=None):
     sg = sgbm_matcher(d0, d1, 5)
     (ml1, ml2), (mr1, mr2) = rect.map_left, rect.map_right
 
-    def plain_one(p):
+    tl = threading.local()
+
+    def plain_one(p, sg=sg):
         rl = cv2.remap(p.left, ml1, ml2, cv2.INTER_LINEAR)
         rr = cv2.remap(p.right, mr1, mr2, cv2.INTER_LINEAR)
         disp = sg.compute(rl, rr).astype(np.float32) / 16.0
         return cv2.reprojectImageTo3D(disp, rect.Q)
 
-    for p in pairs[:3]:  # warm-up (numba, OpenCV allocations)
-        rc(p)
-        rcr(p)
-        plain_one(p)
-    # interleaved pair by pair, so that the load of the shared machine hits both alike
-    t_ours, t_rect, t_plain = [], [], []
-    sides = [("ours", rc), ("rect", rcr), ("plain", plain_one)]
+    def plain_threaded_one(p):  # an SGBM object per thread: compute() keeps working buffers
+        m = getattr(tl, "sg", None)
+        if m is None:
+            m = tl.sg = sgbm_matcher(d0, d1, 5)
+        return plain_one(p, m)
+
+    pool = ThreadPoolExecutor(a.workers)
+    rcb = StereoReconstructor(cal, "fast", depth_range_mm=(270, 400))
+    sides = {
+        "ours": lambda ps: [rc(p) for p in ps],
+        "rect": lambda ps: [rcr(p) for p in ps],
+        "batch": lambda ps: list(rcb.reconstruct_many(ps, workers=a.workers)),
+        "plain": lambda ps: [plain_one(p) for p in ps],
+        "plain_thr": lambda ps: list(pool.map(plain_threaded_one, ps)),
+    }
+    for fn in sides.values():  # warm-up (numba, OpenCV allocations, thread-local matchers)
+        fn(pairs[:4])
+    # whole 18-pair runs, the order of the sides rotated every repeat (load/cache/order bias)
+    names = list(sides)
+    times = {k: [] for k in names}
+    outs = {}
     for r in range(a.repeats):
-        tot = {"ours": 0.0, "rect": 0.0, "plain": 0.0}
-        outs = {"ours": [], "rect": [], "plain": []}
-        order = sides[r % 3:] + sides[:r % 3]  # rotate who goes first each repeat (cache/order bias)
-        for p in pairs:
-            for name, fn in order:
-                t = time.perf_counter()
-                outs[name].append(fn(p))
-                tot[name] += time.perf_counter() - t
-        recs, recs_r, pts = outs["ours"], outs["rect"], outs["plain"]
-        so, sr, sp = tot["ours"], tot["rect"], tot["plain"]
-        t_ours.append(so)
-        t_rect.append(sr)
-        t_plain.append(sp)
+        order = names[r % len(names):] + names[:r % len(names)]
+        for name in order:
+            t = time.perf_counter()
+            outs[name] = sides[name](pairs)
+            times[name].append(time.perf_counter() - t)
+    recs, recs_r, pts = outs["ours"], outs["rect"], outs["plain"]
+    t_ours, t_rect, t_plain = times["ours"], times["rect"], times["plain"]
+    for x, y in zip(outs["batch"], recs):  # the batch is the same computation
+        assert np.array_equal(x.depth.depth_mm, y.depth.depth_mm, equal_nan=True)
     # accuracy (median |ΔZ| on each side's own valid pixels)
     e_ours = np.concatenate([(r.depth.depth_mm - Z)[np.isfinite(r.depth.depth_mm)] for r, Z in zip(recs, truths)])
     valid_ours = np.mean([np.isfinite(r.depth.depth_mm).mean() for r in recs])
@@ -121,20 +142,26 @@ def main(argv=None):
         ("strobostereo fast (rectify+SGBM+checks+unrectified depth)", bo, valid_ours, np.median(np.abs(e_ours))),
         ("strobostereo fast, output_grid=rectified (rectify+SGBM+checks+depth)", br, valid_rect,
          np.median(np.abs(e_rect))),
+        (f"strobostereo fast, reconstruct_many({a.workers} workers)", min(times["batch"]), valid_ours,
+         np.median(np.abs(e_ours))),
         ("plain cv2 (remap+SGBM_3WAY+reprojectImageTo3D)", bp, float("nan"), np.median(np.abs(e_plain))),
+        (f"plain cv2, {a.workers} worker threads", min(times["plain_thr"]), float("nan"), np.median(np.abs(e_plain))),
     ]
     print(f"{a.pairs} VGA pairs, best of {a.repeats}, search {d0:.1f}..{d1:.1f} px")
     print(f"load average at start: {load0}")
     print(f"{'method':68s} {'total s':>8s} {'valid':>6s} {'med |dZ| mm':>12s}")
     for name, t, v, e in rows:
         print(f"{name:68s} {t:8.3f} {v:6.2f} {e:12.4f}")
-    for name, tt, b in (("unrectified grid", t_ours, bo), ("rectified grid", t_rect, br)):
-        ratios = sorted(o / p for o, p in zip(tt, t_plain))
-        print(f"ratio ours ({name}) / plain: best totals {b / bp:.3f}, per-repeat median "
+    for name, tt, ref, rname in (("unrectified grid", t_ours, t_plain, "plain"),
+                                 ("rectified grid", t_rect, t_plain, "plain"),
+                                 ("reconstruct_many", times["batch"], t_plain, "plain"),
+                                 ("reconstruct_many", times["batch"], times["plain_thr"], "plain threaded")):
+        ratios = sorted(o / p for o, p in zip(tt, ref))
+        print(f"ratio ours ({name}) / {rname}: best totals {min(tt) / min(ref):.3f}, per-repeat median "
               f"{ratios[len(ratios) // 2]:.3f} (range {ratios[0]:.3f}–{ratios[-1]:.3f}); target ≤ 1.1")
     print("absolute target ≤ 0.3 s total")
-    print(f"all runs (s): ours {['%.3f' % x for x in t_ours]}, rectified {['%.3f' % x for x in t_rect]}, "
-          f"plain {['%.3f' % x for x in t_plain]}")
+    for k in names:
+        print(f"all runs (s) {k:9s}: {['%.3f' % x for x in times[k]]}")
     print(f"load average at end: {os.getloadavg()}")
 
 

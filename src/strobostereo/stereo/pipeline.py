@@ -13,6 +13,7 @@ Modes
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 
 import cv2
@@ -313,6 +314,11 @@ class StereoReconstructor:
 
         ``along`` is a disparity; ``across`` should be ~0 for a calibration that fits the images.
         """
+        along, across, resp = self._dominant_shift(rl, rr, in_view)
+        self._last_response = resp
+        return along, across
+
+    def _dominant_shift(self, rl, rr, in_view) -> tuple[float, float, float]:
         if rl.dtype == np.uint8 and rr.dtype == np.uint8:  # out-of-view pixels are already 0
             fl, fr = rl, rr
         else:
@@ -324,19 +330,88 @@ class StereoReconstructor:
         fr = cv2.pyrDown(cv2.pyrDown(fr)).astype(np.float32)
         win = cv2.createHanningWindow(fl.shape[::-1], cv2.CV_32F)
         (sx, sy), resp = cv2.phaseCorrelate(fr, fl, win)  # left(x, y) ≈ right(x − sx, y − sy)
-        self._last_response = float(resp)
         sx, sy = 4.0 * sx, 4.0 * sy
-        return (float(sy), float(sx)) if self.rect.vertical else (float(sx), float(sy))
+        along, across = (float(sy), float(sx)) if self.rect.vertical else (float(sx), float(sy))
+        return along, across, float(resp)
 
     def __call__(self, pair: FramePair) -> Reconstruction:
+        check = self.min_disparity is None or self._calls % self.check_every == 0
+        self._calls += 1
+        return self._reconstruct(pair, None if check else (self._last_across, self._last_response),
+                                 self._main_matcher)
+
+    def reconstruct_many(self, pairs, workers: int = 2):
+        """Reconstruct a sequence of pairs, up to ``workers`` at a time; yields them in order.
+
+        The same result as calling the reconstructor on each pair in turn (same row checks: pair i
+        reports the check of pair i − i mod ``check_every``), but the pairs overlap in threads
+        (OpenCV and the numba kernels release the GIL), so the work SGBM leaves to one core —
+        rectification, the texture test, triangulation — runs beside the next pair's matching.
+        ``pairs`` may be a generator (frames as they arrive); at most ``2·workers`` are in flight.
+        """
+        if workers < 1:
+            raise InputError("workers", f"must be ≥ 1, got {workers}")
+        from collections import deque
+        from concurrent.futures import Future, ThreadPoolExecutor
+
+        fixed = self.min_disparity is not None
+        checks: dict[int, Future] = {}
+        local = threading.local()
+
+        def matcher(key, three_way):
+            m = getattr(local, "m", None)
+            if m is None or m[0] != key:
+                from strobostereo.stereo.sgbm import sgbm_matcher
+
+                local.m = m = (key, sgbm_matcher(key[0], key[1], key[2], three_way=three_way))
+            return m[1]
+
+        def one(i, pair):
+            c = i - i % self.check_every if fixed else i
+            if c == i:
+                fut = checks[i]
+                try:
+                    rec = self._reconstruct(pair, None, matcher, fut)
+                except BaseException as e:
+                    if not fut.done():
+                        fut.set_exception(e)
+                    raise
+                return rec
+            return self._reconstruct(pair, checks[c].result(), matcher)
+
+        with ThreadPoolExecutor(int(workers), thread_name_prefix="strobostereo-pair") as ex:
+            q = deque()
+            for i, pair in enumerate(pairs):
+                if not fixed or i % self.check_every == 0:
+                    checks[i] = Future()
+                    checks.pop(i - 2 * self.check_every, None)
+                q.append(ex.submit(one, i, pair))
+                if len(q) >= 2 * workers:
+                    yield q.popleft().result()
+            while q:
+                yield q.popleft().result()
+
+    def _main_matcher(self, key, three_way):
+        # one SGBM object per search range, as a plain OpenCV script keeps one: it also keeps
+        # its working buffers between frames
+        if self._matcher_key != key:
+            from strobostereo.stereo.sgbm import sgbm_matcher
+
+            self._matcher = sgbm_matcher(key[0], key[1], key[2], three_way=three_way)
+            self._matcher_key = key
+        return self._matcher
+
+    def _reconstruct(self, pair: FramePair, check, matcher_for, check_future=None) -> Reconstruction:
+        """One pair. ``check``: None = run the row check on this pair, else its (across, response)."""
         rl, rr, in_view = self.rectify(pair)
         d0, d1 = self.min_disparity, self.max_disparity
-        if d0 is None or self._calls % self.check_every == 0:
-            along, across = self.dominant_shift(rl, rr, in_view)
-            self._last_across = across
+        if check is None:
+            along, across, response = self._dominant_shift(rl, rr, in_view)
+            self._last_across, self._last_response = across, response
+            if check_future is not None:
+                check_future.set_result((across, response))
         else:  # a fixed range: the row check runs on every check_every-th pair only
-            across = self._last_across
-        self._calls += 1
+            across, response = check
         if d0 is None:
             d0, d1 = along - self.search_px, along + self.search_px
         vertical = self.rect.vertical
@@ -345,7 +420,7 @@ class StereoReconstructor:
         kw = dict(self.match_kw)
         # a weak phase-correlation peak (dark or textureless frames: ~0.02 against 0.3–0.7 on
         # speckle) says nothing about the rows: report the check as not possible, not as a misfit
-        row_check = self._last_response >= MIN_PHASE_RESPONSE
+        row_check = response >= MIN_PHASE_RESPONSE
         residual = row_check and abs(across) >= self.max_row_offset_px
         if residual and self.follow_row_offset:
             # the calibration does not rectify these images; follow the offset so that matching
@@ -356,22 +431,15 @@ class StereoReconstructor:
                 k = int(round(-across))
                 rr = _shift_rows(rr, k)
         if self.mode == "fast" and "matcher" not in kw:
-            # one SGBM object per search range, as a plain OpenCV script keeps one: it also keeps
-            # its working buffers between frames
             key = (float(d0), float(d1), int(kw.get("block_size", 5)))
-            if self._matcher_key != key:
-                from strobostereo.stereo.sgbm import sgbm_matcher
-
-                self._matcher = sgbm_matcher(d0, d1, key[2], three_way=kw.get("three_way", True))
-                self._matcher_key = key
-            kw["matcher"] = self._matcher
+            kw["matcher"] = matcher_for(key, kw.get("three_way", True))
         res = match(rl, rr, d0, d1, self.mode, in_view=in_view, allow_nan=True, **kw)
         if vertical:
             res = _transpose_result(res)
         rec = self.triangulate(res)
         rec.meta["row_offset_px"] = -across if row_check else float("nan")
         rec.meta["calibration_fits_images"] = (not residual) if row_check else None
-        rec.meta["row_check_response"] = self._last_response
+        rec.meta["row_check_response"] = response
         return rec
 
     def triangulate(self, res: MatchResult) -> Reconstruction:

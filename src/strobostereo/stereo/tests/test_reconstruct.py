@@ -147,3 +147,30 @@ def test_precomputed_bilinear_plan_matches_direct_sampling(scene):
         np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
         np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-6, atol=1e-6)
     assert np.isfinite(planned[0][..., 2]).mean() > 0.5
+
+
+def test_reconstruct_many_equals_one_by_one():
+    """The threaded batch gives each pair exactly the sequential result, row checks included."""
+    cal = make_rig(size=(160, 120), f=300.0, baseline=40.0)
+    pairs = []
+    for k in range(7):
+        L, R, _ = render_plane(cal, z0=300.0 + 3 * k, tilt=(0.03, -0.02), tex_mm=0.9, seed=k, noise=0.01)
+        pairs.append(FramePair(np.clip(L * 230 + 10, 0, 255).astype(np.uint8),
+                               np.clip(R * 230 + 10, 0, 255).astype(np.uint8), index=k))
+    seq = StereoReconstructor(cal, "fast", depth_range_mm=(270, 360), check_every=3)
+    bat = StereoReconstructor(cal, "fast", depth_range_mm=(270, 360), check_every=3)
+    one = [seq(p) for p in pairs]
+    many = list(bat.reconstruct_many(iter(pairs), workers=2))
+    assert len(many) == len(one)
+    for a, b in zip(one, many):
+        np.testing.assert_array_equal(a.depth.depth_mm, b.depth.depth_mm)
+        np.testing.assert_array_equal(a.depth.confidence, b.depth.confidence)
+        assert a.meta["row_check_response"] == b.meta["row_check_response"]
+        assert a.low_confidence_fraction == b.low_confidence_fraction
+    assert np.isfinite(many[-1].depth.depth_mm).mean() > 0.3
+    # a bad frame in the stream surfaces as the user's error, not a thread traceback
+    bad = pairs[:2] + [FramePair(pairs[2].left[:-1], pairs[2].right[:-1], index=2)] + pairs[3:]
+    with pytest.raises(InputError, match="image"):
+        list(bat.reconstruct_many(bad, workers=2))
+    with pytest.raises(InputError, match="workers"):
+        list(bat.reconstruct_many(pairs, workers=0))
