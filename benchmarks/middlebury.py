@@ -19,7 +19,10 @@ Rows per scene, all measured side by side in one run on the same images:
 
 Measures: Middlebury v2 bad-t % (strict ``>``, invalid counted as bad) over nonocc / all (/ disc
 on v2 scenes), and the MiddEval3 average error (px, invalid filled with the background first).
-``ratio`` = our bad-1.0 nonocc / SGBM's. Times are wall-clock seconds on this (shared) machine;
+``ratio`` = our bad-1.0 nonocc / SGBM's. On the v2 scenes the bad-1.0 nonocc is also given with
+every map (SGBM's too) rounded to the ground truth's levels (tsukuba 1 px, venus 1/8, cones 1/4;
+``middlebury.quantize_to_gt_levels``): the published v2 result maps lie on those levels, so that
+is the figure the published table (e.g. PatchMatch Stereo 2.09 / 0.21 / 2.47) is comparable with. Times are wall-clock seconds on this (shared) machine;
 the first quality call includes numba's one-off compile unless the cache is warm.
 """
 
@@ -105,11 +108,11 @@ def main(argv=None) -> int:
     except ImportError:  # pragma: no cover
         console = None
     hdr = ["scene", "method", "b1 nonocc", "b1 all", "b1 disc", "b2 nonocc", "b2 all", "avg nonocc", "avg all",
-           "ratio b1 nonocc", "time s"]
+           "ratio b1 nonocc", "b1 nonocc, GT levels", "ratio, GT levels", "time s"]
     rows = []
     for name in [s for s in args.scenes.split(",") if s]:
         sc = mb.load_scene(root, name)
-        base = None
+        base = base_q = None
         for m in chosen:
             label, fn = methods[m]
             t0 = time.perf_counter()
@@ -117,15 +120,22 @@ def main(argv=None) -> int:
             dt = time.perf_counter() - t0
             ev = mb.evaluate(d, sc, (1.0, 2.0))
             b1, b2, av = ev["bad"][1.0], ev["bad"][2.0], ev["avgerr_px"]
+            # v2 scenes also scored on the GT's levels, as the published v2 maps are (tsukuba: integers)
+            bq = (mb.bad_pixel_percent(mb.quantize_to_gt_levels(d, sc), sc.disparity_gt_px, sc.masks["nonocc"], 1.0)
+                  if name.startswith("v2/") else float("nan"))
             if m == "sgbm":
-                base = b1["nonocc"]
+                base, base_q = b1["nonocc"], bq
             ratio = b1["nonocc"] / base if base else float("nan")
+            ratio_q = bq / base_q if base and np.isfinite(bq) else float("nan")
             rec = {"scene": name, "method": label, "bad1": b1, "bad2": b2, "avgerr_px": av,
-                   "invalid_pct": ev["invalid_pct"], "ratio_bad1_nonocc_vs_sgbm": ratio, "time_s": dt}
+                   "invalid_pct": ev["invalid_pct"], "ratio_bad1_nonocc_vs_sgbm": ratio,
+                   "bad1_nonocc_gt_levels": bq, "ratio_gt_levels": ratio_q, "time_s": dt}
             results.append(rec)
             rows.append([name, label, f"{b1['nonocc']:.2f}", f"{b1['all']:.2f}",
                          f"{b1['disc']:.2f}" if "disc" in b1 else "–", f"{b2['nonocc']:.2f}", f"{b2['all']:.2f}",
-                         f"{av['nonocc']:.3f}", f"{av['all']:.3f}", f"{ratio:.2f}", f"{dt:.1f}"])
+                         f"{av['nonocc']:.3f}", f"{av['all']:.3f}", f"{ratio:.2f}",
+                         f"{bq:.2f}" if np.isfinite(bq) else "–", f"{ratio_q:.2f}" if np.isfinite(ratio_q) else "–",
+                         f"{dt:.1f}"])
             print(" | ".join(rows[-1]), file=sys.stderr, flush=True)
     if console is not None:
         tab = Table(title="Middlebury: bad-t % (invalid = bad), avgerr px; ratio = ours / SGBM bad-1.0 nonocc")

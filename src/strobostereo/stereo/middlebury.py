@@ -32,6 +32,10 @@ from strobostereo.core.errors import InputError
 # Datasets in shared/data and the scenes each holds.
 V2_SCENES = ("tsukuba", "venus", "cones")
 V2_SCALE = {"tsukuba": 16.0, "venus": 8.0, "cones": 4.0}
+#: disparity levels of the v2 ground truth (px): tsukuba's GT is integer-valued although its PNG
+#: scale allows 1/16 px; venus 1/8, cones 1/4. The published v2 result maps (e.g. PatchMatch
+#: Stereo's alg117.png in shared/data) lie on the same levels, so the v2 table scores them there.
+V2_GT_STEP = {"tsukuba": 1.0, "venus": 0.125, "cones": 0.25}
 SCENES_2001 = ("sawtooth", "venus", "poster")
 SCENES_2005 = ("Art", "Reindeer")
 SCENES_2006 = ("Aloe", "Cloth3", "Wood2")
@@ -441,6 +445,21 @@ def evaluate(disparity_px: np.ndarray, scene: MiddleburyScene, thresholds=(1.0, 
         out["avgerr_px"][k] = average_error_px(d, scene.disparity_gt_px, m)
         out["invalid_pct"][k] = 100.0 * float(np.count_nonzero(mm & ~np.isfinite(d))) / max(int(mm.sum()), 1)
     return out
+
+
+def quantize_to_gt_levels(disparity_px: np.ndarray, scene: MiddleburyScene) -> np.ndarray:
+    """Round a continuous disparity map to the v2 scene's ground-truth levels (:data:`V2_GT_STEP`).
+
+    This is how a map is scored as the published v2 table scores its submissions: those maps are
+    on the GT levels (PatchMatch Stereo's tsukuba map is integer-valued). For tsukuba, rounding to
+    integers turns a sub-pixel error of up to 1.5 px into a "good" pixel at the 1.0 px threshold,
+    so continuous and level-rounded figures must not be mixed in one comparison. NaN stays NaN.
+    """
+    name = scene.name.split("/", 1)[-1]
+    if not scene.name.startswith("v2/") or name not in V2_GT_STEP:
+        raise InputError("scene", f"{scene.name} is not a Middlebury v2 scene; GT levels are defined for {V2_SCENES}")
+    q = V2_GT_STEP[name]
+    return np.round(np.asarray(disparity_px, dtype=np.float64) / q) * q
 
 
 def evaluate_v2(disparity_px: np.ndarray, scene: MiddleburyScene, thresholds=(0.5, 0.75, 1.0, 1.5, 2.0)) -> dict:

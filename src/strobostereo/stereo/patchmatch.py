@@ -17,9 +17,10 @@ the Middlebury scores. Departures and open points:
   red–black (checkerboard) schedule (Galliani et al., "Gipuma", ICCV 2015), in which a plane
   moves a few px per iteration instead of across the image; seeded with SGBM it got *worse* with
   more iterations. It stays available as ``propagation="red-black"`` (with ``init="sgbm"``);
-* the window is sampled every ``window_step`` = 2 px, the sparse window sampling of Gipuma (every
-  other row and column); the
-  offsets 0, ±2, …, ±16 are symmetric about p and include it (1 = every pixel, as in PMS);
+* the window is sampled at every pixel as in PMS (``window_step`` = 1). Gipuma's sparse sampling
+  (every other row and column, ``window_step`` = 2, offsets 0, ±2, …, ±16) is 3–4× faster but
+  aliases fine texture: Middlebury cones bad-1.0 nonocc 8.0 % against 4.3 % with the full window
+  (the default was 2 until 2026-12-12; docs/benchmarks/middlebury.md);
 * ∇I of eq. 5 is not defined in the paper: here it is the grey-value derivative (x and y,
   ``numpy.gradient`` central differences, grey levels per px), compared with the L1 norm;
 * a window sample whose match q' falls outside the other image costs ρ_max (no evidence);
@@ -102,7 +103,7 @@ def _pad(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate([a, a[:, -1:]], axis=1))
 
 
-def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 35, window_step: int = 2,
+def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 35, window_step: int = 1,
                      iterations: int = 3, propagation: str = "scan", coarse_step: int = 4,
                      coarse_iterations: int = 0, gamma: float = 10.0, alpha: float = 0.9,
                      tau_col: float = 10.0, tau_grad: float = 2.0, grad_scale: float = 1.0,
@@ -122,8 +123,8 @@ def match_patchmatch(left, right, d_min: float, d_max: float, *, window: int = 3
     window : int
         Support window side in px (PMS: 35).
     window_step : int
-        Sampling step inside the window (1 = every pixel as in PMS; default 2 as in Gipuma, ≈ 4×
-        fewer samples).
+        Sampling step inside the window (default 1 = every pixel, as in PMS; 2 = Gipuma's sparse
+        sampling, ≈ 4× fewer samples, 3–4× faster, less accurate on fine texture).
     iterations : int
         Iterations (PMS: 3); each processes the left view, then the right one, every pixel once.
     propagation : "scan" | "red-black"

@@ -35,6 +35,28 @@ def test_v2_evaluation_reproduces_published_alg117_table(shared_data, scene):
             assert abs(got - want) <= tol, (scene, t, got, want)
 
 
+@pytest.mark.parametrize("scene", mb.V2_SCENES)
+def test_v2_gt_and_published_maps_lie_on_the_gt_levels(shared_data, scene):
+    """The level-rounded score is how the v2 table saw its submissions: GT and alg117 are on them."""
+    root = shared_data("middlebury_v2eval")
+    sc = mb.load_v2(root, scene)
+    est = mb.read_v2_result(root / scene / "alg117.png", scene)
+    g = sc.disparity_gt_px[np.isfinite(sc.disparity_gt_px)]
+    for a in (g, est):
+        np.testing.assert_array_equal(mb.quantize_to_gt_levels(a, sc), a)
+    # and the levels are not coarser than needed: every level step occurs in the GT
+    assert np.any(np.abs(g / mb.V2_GT_STEP[scene] % 2 - 1) < 1e-6)
+    d = np.where(np.isfinite(sc.disparity_gt_px), sc.disparity_gt_px + 0.4 * mb.V2_GT_STEP[scene], np.nan)
+    np.testing.assert_array_equal(mb.quantize_to_gt_levels(d, sc)[np.isfinite(d)], sc.disparity_gt_px[np.isfinite(d)])
+
+
+def test_gt_levels_only_for_v2_scenes():
+    sc = mb.MiddleburyScene("2014Q/Piano", np.zeros((8, 8, 3), np.uint8), np.zeros((8, 8, 3), np.uint8),
+                            np.zeros((8, 8), np.float32), {"nonocc": np.ones((8, 8), bool)}, 0, 4)
+    with pytest.raises(InputError, match="not a Middlebury v2 scene"):
+        mb.quantize_to_gt_levels(np.zeros((8, 8)), sc)
+
+
 def test_bad_pixel_is_strict_and_counts_invalid_as_bad():
     gt = np.full((4, 5), 10.0, np.float32)
     gt[0, 0] = np.nan  # unknown GT: left out

@@ -130,7 +130,7 @@ def test_bad_input_names_the_input():
         match_patchmatch(a, a, 0, 8, gradient="z")
 
 
-def _sgbm_bad1(sc, mb):
+def _sgbm_bad1(sc, mb, quantize=False):
     """OpenCV SGBM with the settings of shared/data/README.md set 3 (colour, MODE_SGBM)."""
     n = int(np.ceil((sc.d_max + 1) / 16.0)) * 16
     sg = cv2.StereoSGBM.create(minDisparity=0, numDisparities=n, blockSize=5, P1=8 * 3 * 25, P2=32 * 3 * 25,
@@ -138,6 +138,8 @@ def _sgbm_bad1(sc, mb):
                                preFilterCap=63, mode=cv2.STEREO_SGBM_MODE_SGBM)
     d = sg.compute(sc.left, sc.right).astype(np.float32) / 16.0
     d[d < 0] = np.nan
+    if quantize:
+        d = mb.quantize_to_gt_levels(d, sc)
     return mb.bad_pixel_percent(d, sc.disparity_gt_px, sc.masks["nonocc"], 1.0)
 
 
@@ -150,6 +152,26 @@ def test_tsukuba_beats_sgbm(shared_data):
     ours = mb.bad_pixel_percent(d, sc.disparity_gt_px, sc.masks["nonocc"], 1.0)
     sgbm = _sgbm_bad1(sc, mb)
     assert sgbm == pytest.approx(5.91, abs=0.05)  # the figure of shared/data/README.md
-    # issue 2 asks for ≤ ½ of SGBM. The paper-default build does not reach it on tsukuba (see
-    # docs/benchmarks/middlebury.md for the measured ratio), so the test holds it to beating SGBM.
+    # continuous (sub-pixel) output: 4.73 % measured, 0.80× SGBM — issue 2's ½ is not reached on
+    # tsukuba this way (its GT is integer; see docs/benchmarks/middlebury.md)
     assert ours < 0.9 * sgbm, (ours, sgbm)
+    # scored on the GT's integer levels, as the published v2 maps are (2.60 % measured vs 5.30 %)
+    q = mb.bad_pixel_percent(mb.quantize_to_gt_levels(d, sc), sc.disparity_gt_px, sc.masks["nonocc"], 1.0)
+    assert q < 0.55 * _sgbm_bad1(sc, mb, quantize=True), q
+
+
+@pytest.mark.slow
+def test_venus_at_most_half_of_sgbm(shared_data):
+    """Issue 2: bad-1.0 nonocc ≤ ½ of OpenCV SGBM's (1.60 % vs 7.40 % measured), continuous output."""
+    from strobostereo.stereo import middlebury as mb
+
+    sc = mb.load_v2(shared_data("middlebury_v2eval"), "venus")
+    d, conf = match_patchmatch(sc.left, sc.right, sc.d_min, sc.d_max)
+    ours = mb.bad_pixel_percent(d, sc.disparity_gt_px, sc.masks["nonocc"], 1.0)
+    sgbm = _sgbm_bad1(sc, mb)
+    assert sgbm == pytest.approx(7.40, abs=0.05)
+    assert ours <= 0.5 * sgbm, (ours, sgbm)
+    # confidence is 0 exactly on the filled (not matched) pixels, and matched pixels are mostly right
+    matched = (conf > 0) & sc.masks["nonocc"] & np.isfinite(sc.disparity_gt_px)
+    assert 0.8 < matched.sum() / (sc.masks["nonocc"] & np.isfinite(sc.disparity_gt_px)).sum() < 1.0
+    assert np.mean(np.abs(d[matched] - sc.disparity_gt_px[matched]) <= 1.0) > 0.97
