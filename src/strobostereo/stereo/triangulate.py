@@ -64,12 +64,12 @@ def _put(xyz, sig_z, i, j, x, y, z, s):
 
 
 @nb.njit(cache=True, nogil=True)  # serial: memory-bound; nogil so that pairs overlap in threads
-def _triangulate_grid(d, rb, rd, w0, wd, sig_d, xyz, sig_z):
-    """X = (rb + d·rd) / (w0 + d·wd) per pixel; σ_Z = |∂Z/∂d|·σ_d (see module docstring)."""
+def _triangulate_grid(d, rb, rd, w0, wd, sig_d, has_sig, xyz, sig_z):
+    """X = (rb + d·rd) / (w0 + d·wd) per pixel; σ_Z = |∂Z/∂d|·σ_d (NaN without σ_d; module docstring)."""
     h, w = d.shape
     for i in range(h):
         for j in range(w):
-            ok, px, py, pz, ps = _point(d[i, j], rb, i, j, rd, w0[i, j], wd, sig_d[i, j])
+            ok, px, py, pz, ps = _point(d[i, j], rb, i, j, rd, w0[i, j], wd, sig_d[i, j] if has_sig else np.nan)
             _put(xyz, sig_z, i, j, px, py, pz, ps)
 
 
@@ -209,8 +209,8 @@ class GridTriangulator:
         h, w = d.shape
         xyz = np.empty((h, w, 3), np.float32)
         sz = np.empty((h, w), np.float32)
-        sd = np.full((h, w), np.nan, np.float32) if sigma_d is None else sigma_d
-        _triangulate_grid(d, self.rb, self.rd, self.w0, self.wd, sd, xyz, sz)
+        has_sig = sigma_d is not None
+        _triangulate_grid(d, self.rb, self.rd, self.w0, self.wd, sigma_d if has_sig else d, has_sig, xyz, sz)
         return xyz, sz
 
 

@@ -143,19 +143,23 @@ def _sgbm_bad1(sc, mb, quantize=False):
     return mb.bad_pixel_percent(d, sc.disparity_gt_px, sc.masks["nonocc"], 1.0)
 
 
-@pytest.mark.slow
-def test_tsukuba_beats_sgbm(shared_data):
+def _pm_and_sgbm(shared_data, scene):
     from strobostereo.stereo import middlebury as mb
 
-    sc = mb.load_v2(shared_data("middlebury_v2eval"), "tsukuba")
+    sc = mb.load_v2(shared_data("middlebury_v2eval"), scene)
     d, conf = match_patchmatch(sc.left, sc.right, sc.d_min, sc.d_max)
     ours = mb.bad_pixel_percent(d, sc.disparity_gt_px, sc.masks["nonocc"], 1.0)
-    sgbm = _sgbm_bad1(sc, mb)
+    return mb, sc, d, conf, ours, _sgbm_bad1(sc, mb)
+
+
+@pytest.mark.slow
+def test_tsukuba_beats_sgbm(shared_data):
+    mb, sc, d, conf, ours, sgbm = _pm_and_sgbm(shared_data, "tsukuba")
     assert sgbm == pytest.approx(5.91, abs=0.05)  # the figure of shared/data/README.md
     # continuous (sub-pixel) output: 4.73 % measured, 0.80× SGBM — issue 2's ½ is not reached on
     # tsukuba this way (its GT is integer; see docs/benchmarks/middlebury.md)
     assert ours < 0.9 * sgbm, (ours, sgbm)
-    # scored on the GT's integer levels, as the published v2 maps are (2.60 % measured vs 5.30 %)
+    # scored on the GT's integer levels, as the published v2 maps are (2.59 % measured vs 5.30 %)
     q = mb.bad_pixel_percent(mb.quantize_to_gt_levels(d, sc), sc.disparity_gt_px, sc.masks["nonocc"], 1.0)
     assert q < 0.55 * _sgbm_bad1(sc, mb, quantize=True), q
 
@@ -163,15 +167,11 @@ def test_tsukuba_beats_sgbm(shared_data):
 @pytest.mark.slow
 def test_venus_at_most_half_of_sgbm(shared_data):
     """Issue 2: bad-1.0 nonocc ≤ ½ of OpenCV SGBM's (1.60 % vs 7.40 % measured), continuous output."""
-    from strobostereo.stereo import middlebury as mb
-
-    sc = mb.load_v2(shared_data("middlebury_v2eval"), "venus")
-    d, conf = match_patchmatch(sc.left, sc.right, sc.d_min, sc.d_max)
-    ours = mb.bad_pixel_percent(d, sc.disparity_gt_px, sc.masks["nonocc"], 1.0)
-    sgbm = _sgbm_bad1(sc, mb)
+    mb, sc, d, conf, ours, sgbm = _pm_and_sgbm(shared_data, "venus")
     assert sgbm == pytest.approx(7.40, abs=0.05)
     assert ours <= 0.5 * sgbm, (ours, sgbm)
     # confidence is 0 exactly on the filled (not matched) pixels, and matched pixels are mostly right
-    matched = (conf > 0) & sc.masks["nonocc"] & np.isfinite(sc.disparity_gt_px)
-    assert 0.8 < matched.sum() / (sc.masks["nonocc"] & np.isfinite(sc.disparity_gt_px)).sum() < 1.0
+    known = sc.masks["nonocc"] & np.isfinite(sc.disparity_gt_px)
+    matched = (conf > 0) & known
+    assert 0.8 < matched.sum() / known.sum() < 1.0
     assert np.mean(np.abs(d[matched] - sc.disparity_gt_px[matched]) <= 1.0) > 0.97
