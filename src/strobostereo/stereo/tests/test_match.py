@@ -140,3 +140,11 @@ def test_fast_fused_finish_equals_match_sgbm(pair):
     low = (~np.isfinite(d) | (c < 0.5))[in_view]
     assert res.low_confidence_fraction == pytest.approx(low.mean())
     assert 0 < res.low_confidence_fraction < 1
+    # the fused pass computes the texture sums itself: the same confidences as cv2.Sobel +
+    # cv2.sqrBoxFilter (BORDER_REFLECT), to the bit, for several windows and at the borders
+    np.testing.assert_array_equal(res.confidence[in_view], c[in_view])
+    for win in (3, 7, 15):
+        r2 = match(L, R, 0, 32, "fast", in_view=in_view, texture_window=win, max_sigma_px=0.2)
+        d2, c2 = match_sgbm(L, R, 0, 32, texture_window=win, max_sigma_px=0.2)
+        np.testing.assert_array_equal(r2.confidence[in_view], c2[in_view])
+        np.testing.assert_array_equal(r2.disparity_px[in_view], d2[in_view])
