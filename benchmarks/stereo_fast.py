@@ -18,6 +18,7 @@ settings (3-way, block 5, P1 = 8·b², P2 = 32·b², uniqueness 10, disp12MaxDif
 * ``strobostereo fast, reconstruct_many``: the default (unrectified-grid) reconstructor over the
   18 pairs with ``StereoReconstructor.reconstruct_many(pairs, workers=2)``: the same per-pair
   computation (asserted equal), with pairs overlapping in two threads.
+* ``strobostereo fast, rectified grid, reconstruct_many``: the same with ``output_grid="rectified"``.
 * ``plain cv2, 2 worker threads``: the plain script run over a 2-thread pool (one SGBM object
   per thread), so that the threaded batch is also compared with a plain script threaded alike.
 
@@ -91,10 +92,12 @@ def main(argv=None):
 
     pool = ThreadPoolExecutor(a.workers)
     rcb = StereoReconstructor(cal, "fast", depth_range_mm=(270, 400))
+    rcbr = StereoReconstructor(cal, "fast", depth_range_mm=(270, 400), output_grid="rectified")
     sides = {
         "ours": lambda ps: [rc(p) for p in ps],
         "rect": lambda ps: [rcr(p) for p in ps],
         "batch": lambda ps: list(rcb.reconstruct_many(ps, workers=a.workers)),
+        "batch_rect": lambda ps: list(rcbr.reconstruct_many(ps, workers=a.workers)),
         "plain": lambda ps: [plain_one(p) for p in ps],
         "plain_thr": lambda ps: list(pool.map(plain_threaded_one, ps)),
     }
@@ -113,6 +116,8 @@ def main(argv=None):
     recs, recs_r, pts = outs["ours"], outs["rect"], outs["plain"]
     t_ours, t_rect, t_plain = times["ours"], times["rect"], times["plain"]
     for x, y in zip(outs["batch"], recs):  # the batch is the same computation
+        assert np.array_equal(x.depth.depth_mm, y.depth.depth_mm, equal_nan=True)
+    for x, y in zip(outs["batch_rect"], recs_r):
         assert np.array_equal(x.depth.depth_mm, y.depth.depth_mm, equal_nan=True)
     # accuracy (median |ΔZ| on each side's own valid pixels)
     e_ours = np.concatenate([(r.depth.depth_mm - Z)[np.isfinite(r.depth.depth_mm)] for r, Z in zip(recs, truths)])
@@ -144,6 +149,8 @@ def main(argv=None):
          np.median(np.abs(e_rect))),
         (f"strobostereo fast, reconstruct_many({a.workers} workers)", min(times["batch"]), valid_ours,
          np.median(np.abs(e_ours))),
+        (f"strobostereo fast, rectified grid, reconstruct_many({a.workers} workers)", min(times["batch_rect"]),
+         valid_rect, np.median(np.abs(e_rect))),
         ("plain cv2 (remap+SGBM_3WAY+reprojectImageTo3D)", bp, float("nan"), np.median(np.abs(e_plain))),
         (f"plain cv2, {a.workers} worker threads", min(times["plain_thr"]), float("nan"), np.median(np.abs(e_plain))),
     ]
@@ -155,7 +162,10 @@ def main(argv=None):
     for name, tt, ref, rname in (("unrectified grid", t_ours, t_plain, "plain"),
                                  ("rectified grid", t_rect, t_plain, "plain"),
                                  ("reconstruct_many", times["batch"], t_plain, "plain"),
-                                 ("reconstruct_many", times["batch"], times["plain_thr"], "plain threaded")):
+                                 ("reconstruct_many", times["batch"], times["plain_thr"], "plain threaded"),
+                                 ("reconstruct_many, rectified grid", times["batch_rect"], t_plain, "plain"),
+                                 ("reconstruct_many, rectified grid", times["batch_rect"], times["plain_thr"],
+                                  "plain threaded")):
         ratios = sorted(o / p for o, p in zip(tt, ref))
         print(f"ratio ours ({name}) / {rname}: best totals {min(tt) / min(ref):.3f}, per-repeat median "
               f"{ratios[len(ratios) // 2]:.3f} (range {ratios[0]:.3f}–{ratios[-1]:.3f}); target ≤ 1.1")
