@@ -161,6 +161,36 @@ def section_c(root):
               f"after plane {1e3 * res.std():.2f} µm; Δd std {dd.std():.4f} px (per frame {dd.std() / np.sqrt(2):.4f} px; "
               f"estimated σ_d {sig:.4f} px); rows offset by {recs[0].meta['row_offset_px']:.1f} px after rectification "
               f"(calibration_fits_images={recs[0].meta['calibration_fits_images']})")
+    vic3d_epipolar_check(cal, cv2.imread(str(d / "img_0000_0.tif"), 0), cv2.imread(str(d / "img_0000_1.tif"), 0))
+
+
+def vic3d_epipolar_check(cal, left, right):
+    """Does the file's geometry fit the images? SIFT matches (ratio 0.7, RANSAC F inliers), undistorted
+    with the file's intrinsics; median distance to the epipolar line (px) under the file's (R, T)
+    and under the pose recovered from the images' own essential matrix (same intrinsics)."""
+    sift = cv2.SIFT.create(4000)
+    kl, dl = sift.detectAndCompute(left, None)
+    kr, dr = sift.detectAndCompute(right, None)
+    good = [a for a, b in cv2.BFMatcher().knnMatch(dl, dr, k=2) if a.distance < 0.7 * b.distance]
+    pl = np.float64([kl[g.queryIdx].pt for g in good])
+    pr = np.float64([kr[g.trainIdx].pt for g in good])
+    _, inl = cv2.findFundamentalMat(pl, pr, cv2.FM_RANSAC, 1.0, 0.999)
+    pl, pr = pl[inl.ravel() == 1], pr[inl.ravel() == 1]
+    nl = cv2.undistortPoints(pl.reshape(-1, 1, 2), cal.left.camera_matrix, cal.left.dist_coeffs).reshape(-1, 2)
+    nr = cv2.undistortPoints(pr.reshape(-1, 1, 2), cal.right.camera_matrix, cal.right.dist_coeffs).reshape(-1, 2)
+
+    def err(R, T):
+        E = np.array([[0, -T[2], T[1]], [T[2], 0, -T[0]], [-T[1], T[0], 0]]) @ R
+        ln = np.c_[nl, np.ones(len(nl))] @ E.T
+        return np.median(np.abs(np.sum(ln * np.c_[nr, np.ones(len(nr))], 1)) / np.hypot(ln[:, 0], ln[:, 1])) \
+            * cal.right.camera_matrix[0, 0]
+
+    E, _ = cv2.findEssentialMat(nl, nr, np.eye(3), cv2.RANSAC, 0.999, 1.0 / cal.right.camera_matrix[0, 0])
+    _, Re, te, _ = cv2.recoverPose(E, nl, nr, np.eye(3))
+    ang = lambda R: np.degrees(np.linalg.norm(cv2.Rodrigues(R)[0]))  # noqa: E731
+    print(f"  VIC-3D geometry check on {len(pl)} SIFT matches: median epipolar distance {err(cal.R, cal.T):.2f} px "
+          f"with the file's pose (rotation {ang(cal.R):.1f}°), {err(Re, te.ravel()):.2f} px with the pose of the "
+          f"images' essential matrix (rotation {ang(Re):.1f}°)")
 
 
 def section_d():
