@@ -183,3 +183,59 @@ def reconstruct_cmd(
     else:
         console.print(f"wrote {output}: {summary['points']} points, {summary['valid_fraction']:.1%} of the left "
                       f"grid valid, low-confidence fraction {rec.low_confidence_fraction:.1%}")
+
+
+@app.command("reconstruct-run")
+def reconstruct_run_cmd(
+    run: Path = typer.Argument(..., help="Run folder (manifest.json, left/, right/) from acquire or simulate."),
+    output: Path = typer.Option(..., "--output", "-o", help="Output folder: reconstruction.json, clouds/, depth/."),
+    calib: Optional[Path] = typer.Option(None, "--calib", help="calib.json; default: the calibration the run recorded."),
+    mode: str = typer.Option("fast", "--mode", help="fast | precise"),
+    workers: int = typer.Option(2, "--workers", help="Frame pairs reconstructed at a time."),
+    min_depth_mm: Optional[float] = typer.Option(None, "--min-depth-mm", help="Nearest depth searched (mm)."),
+    max_depth_mm: Optional[float] = typer.Option(None, "--max-depth-mm", help="Farthest depth searched (mm)."),
+    subset: int = typer.Option(31, "--subset", help="precise: subset size (odd, px)."),
+    step: int = typer.Option(4, "--step", help="precise: grid step (px)."),
+    depth: bool = typer.Option(False, "--depth", help="Also write each frame's depth map (depth/<trigger>.npy, mm)."),
+    clean: bool = typer.Option(False, "--clean", help="Remove outliers (statistical + 3-D clustering) from each cloud."),
+    resume: bool = typer.Option(False, "--resume", help="Keep the frames an interrupted call finished; do the rest."),
+    as_json: bool = typer.Option(False, "--json", help="Print the output manifest as JSON on stdout."),
+) -> None:
+    """Reconstruct every frame of an acquisition run: one cloud per strobe angle, in the left camera frame (mm).
+
+    Each frame is written as soon as it is done (atomically), so an interrupted run keeps its
+    finished frames; ``--resume`` continues it.
+    """
+    from strobostereo.pipeline.runs import reconstruct_run
+
+    if mode not in ("fast", "precise"):
+        raise InputError("--mode", f"must be fast or precise, got {mode!r}")
+    if workers < 1:
+        raise InputError("--workers", f"must be ≥ 1, got {workers}")
+    if (min_depth_mm is None) != (max_depth_mm is None):
+        raise InputError("--min-depth-mm/--max-depth-mm", "give both or neither")
+    kw: dict = {"subset": subset, "step": step} if mode == "precise" else {}
+    if min_depth_mm is not None:
+        kw["depth_range_mm"] = (min_depth_mm, max_depth_mm)
+    with progress() as p:
+        t = p.add_task(f"reconstructing ({mode})", total=None)
+
+        def tick(done, total):
+            p.update(t, completed=done, total=total)
+
+        try:
+            res = reconstruct_run(run, output, calib, mode, workers=workers, write_depth=depth, clean=clean,
+                                  resume=resume, on_frame=tick, **kw)
+        except InputError as e:
+            raise InputError({"depth range": "--min-depth-mm/--max-depth-mm"}.get(e.what, e.what), e.problem) from None
+    frames = res.frames
+    bad = [f["trigger_index"] for f in frames if f["calibration_fits_images"] is False]
+    if bad:
+        err_console.print(f"[yellow]warning:[/] the calibration does not rectify frame(s) {bad} (row offset ≥ 1 px): "
+                          "their depths are suspect", highlight=False, soft_wrap=True)
+    if as_json:
+        typer.echo(json.dumps(res.manifest, indent=2))
+    else:
+        pts = sum(f["points"] for f in frames)
+        console.print(f"wrote {output / 'reconstruction.json'}: {len(frames)} frames, {pts} points "
+                      f"(calibration: {res.manifest['settings']['calibration']})")

@@ -10,5 +10,6 @@ same stages on a real rig.
 """
 
 from strobostereo.pipeline.demo import DEMO_SCENES, DemoResult, run_demo
+from strobostereo.pipeline.runs import RunReconstruction, reconstruct_run
 
-__all__ = ["DEMO_SCENES", "DemoResult", "run_demo"]
+__all__ = ["DEMO_SCENES", "DemoResult", "RunReconstruction", "reconstruct_run", "run_demo"]

@@ -179,7 +179,8 @@ class Reconstruction:
     ``cloud`` holds the measured points in the left camera frame (mm) with confidence and
     ``sigma_mm`` (1-σ along the viewing ray; NaN in fast mode) — built on first access;
     ``disparity`` is the :class:`MatchResult` on the rectified grid; ``rectification`` the
-    :class:`~strobostereo.calibration.rectify.Rectification`.
+    :class:`~strobostereo.calibration.rectify.Rectification`; ``meta["frame"]`` the pair's index,
+    trigger index, angle, encoder count and timestamp.
     """
 
     depth: DepthMap
@@ -440,6 +441,9 @@ class StereoReconstructor:
         rec.meta["row_offset_px"] = -across if row_check else float("nan")
         rec.meta["calibration_fits_images"] = (not residual) if row_check else None
         rec.meta["row_check_response"] = response
+        # which flash this is (data flows forward with its angle and trigger index)
+        rec.meta["frame"] = {"index": pair.index, "trigger_index": pair.trigger_index, "angle_deg": pair.angle_deg,
+                             "encoder_count": pair.encoder_count, "timestamp": pair.timestamp}
         return rec
 
     def triangulate(self, res: MatchResult) -> Reconstruction:
