@@ -356,7 +356,6 @@ class StereoReconstructor:
         from concurrent.futures import Future, ThreadPoolExecutor
 
         fixed = self.min_disparity is not None
-        checks: dict[int, Future] = {}
         local = threading.local()
 
         def matcher(key, three_way):
@@ -367,26 +366,26 @@ class StereoReconstructor:
                 local.m = m = (key, sgbm_matcher(key[0], key[1], key[2], three_way=three_way))
             return m[1]
 
-        def one(i, pair):
-            c = i - i % self.check_every if fixed else i
-            if c == i:
-                fut = checks[i]
+        def one(pair, own_check, fut):
+            # own_check: this pair runs the row check and publishes it on fut; else it waits for fut
+            if own_check:
                 try:
-                    rec = self._reconstruct(pair, None, matcher, fut)
+                    return self._reconstruct(pair, None, matcher, fut)
                 except BaseException as e:
                     if not fut.done():
                         fut.set_exception(e)
                     raise
-                return rec
-            return self._reconstruct(pair, checks[c].result(), matcher)
+            return self._reconstruct(pair, fut.result(), matcher)
 
         with ThreadPoolExecutor(int(workers), thread_name_prefix="strobostereo-pair") as ex:
             q = deque()
+            fut = None
             for i, pair in enumerate(pairs):
-                if not fixed or i % self.check_every == 0:
-                    checks[i] = Future()
-                    checks.pop(i - 2 * self.check_every, None)
-                q.append(ex.submit(one, i, pair))
+                own = not fixed or i % self.check_every == 0
+                if own:
+                    fut = Future()
+                # the future goes with the task: nothing is looked up later, so no table to keep
+                q.append(ex.submit(one, pair, own, fut))
                 if len(q) >= 2 * workers:
                     yield q.popleft().result()
             while q:

@@ -168,6 +168,15 @@ def test_reconstruct_many_equals_one_by_one():
         assert a.meta["row_check_response"] == b.meta["row_check_response"]
         assert a.low_confidence_fraction == b.low_confidence_fraction
     assert np.isfinite(many[-1].depth.depth_mm).mean() > 0.3
+    assert [r.meta["frame"]["index"] for r in many] == list(range(7))
+    # every pair checked (no range given: each pair centres its own search) and more pairs in
+    # flight than a check group: still the sequential results
+    for kw in ({}, {"depth_range_mm": (270, 360), "check_every": 1}):
+        seq2, bat2 = StereoReconstructor(cal, "fast", **kw), StereoReconstructor(cal, "fast", **kw)
+        one2 = [seq2(p) for p in pairs]
+        for a, b in zip(one2, bat2.reconstruct_many(pairs, workers=3)):
+            np.testing.assert_array_equal(a.depth.depth_mm, b.depth.depth_mm)
+            assert a.meta["min_disparity"] == b.meta["min_disparity"]
     # a bad frame in the stream surfaces as the user's error, not a thread traceback
     bad = pairs[:2] + [FramePair(pairs[2].left[:-1], pairs[2].right[:-1], index=2)] + pairs[3:]
     with pytest.raises(InputError, match="image"):
