@@ -185,7 +185,6 @@ def _to_gray8(img: np.ndarray) -> np.ndarray:
 
 
 def _detect_chessboard(img, board, detector):
-    n = board.n_points
     if detector == "sb":
         d = _chessboard_sb(img, board)
         return d if d is not None else _chessboard_classic(img, board)

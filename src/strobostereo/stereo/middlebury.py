@@ -20,7 +20,6 @@ MiddEval3 SDK does for sparse results, so a sparse map cannot look better by dro
 from __future__ import annotations
 
 import os
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 

@@ -10,7 +10,6 @@ Encoders/spindles: the virtual spindle, and the controller's encoder position.
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np

@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 
 from strobostereo.core import PointCloud
 from strobostereo.stereo.postprocess import (
