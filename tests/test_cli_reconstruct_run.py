@@ -103,3 +103,19 @@ def test_bad_inputs_name_the_input(tmp_path, run, capsys):
     cal.save(tmp_path / "calib.json")
     assert main(["reconstruct-run", str(tmp_path / "nocal"), "-o", str(tmp_path / "o2"), "--calib",
                  str(tmp_path / "calib.json"), "--min-depth-mm", "270", "--max-depth-mm", "340"]) == 0
+
+
+def test_an_unreadable_frame_stops_the_run_but_keeps_the_frames_before_it(run, tmp_path, capsys):
+    import shutil
+
+    root, cal, _ = run
+    broken = tmp_path / "broken"
+    shutil.copytree(root, broken)
+    (broken / "right" / "000012.png").unlink()
+    out = tmp_path / "rec"
+    args = ["reconstruct-run", str(broken), "-o", str(out), "--min-depth-mm", "270", "--max-depth-mm", "340"]
+    assert main(args) == 2
+    assert "000012.png" in capsys.readouterr().err
+    m = json.loads((out / "reconstruction.json").read_text())
+    assert not m["complete"] and [f["trigger_index"] for f in m["frames"]] == [10, 11]
+    assert all((out / f["cloud"]).is_file() for f in m["frames"])

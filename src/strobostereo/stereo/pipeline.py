@@ -12,6 +12,7 @@ Modes
 
 from __future__ import annotations
 
+import itertools
 import math
 import threading
 from dataclasses import dataclass, field
@@ -349,6 +350,8 @@ class StereoReconstructor:
         (OpenCV and the numba kernels release the GIL), so the work SGBM leaves to one core —
         rectification, the texture test, triangulation — runs beside the next pair's matching.
         ``pairs`` may be a generator (frames as they arrive); at most ``2·workers`` are in flight.
+        If the generator raises (an unreadable frame), the pairs before it are still yielded, then
+        its error is raised.
         """
         if workers < 1:
             raise InputError("workers", f"must be ≥ 1, got {workers}")
@@ -380,7 +383,16 @@ class StereoReconstructor:
         with ThreadPoolExecutor(int(workers), thread_name_prefix="strobostereo-pair") as ex:
             q = deque()
             fut = None
-            for i, pair in enumerate(pairs):
+            source = iter(pairs)
+            failed = None
+            for i in itertools.count():
+                try:
+                    pair = next(source)
+                except StopIteration:
+                    break
+                except Exception as e:  # e.g. an unreadable frame: first hand out the pairs before it
+                    failed = e
+                    break
                 own = not fixed or i % self.check_every == 0
                 if own:
                     fut = Future()
@@ -390,6 +402,8 @@ class StereoReconstructor:
                     yield q.popleft().result()
             while q:
                 yield q.popleft().result()
+            if failed is not None:
+                raise failed
 
     def _main_matcher(self, key, three_way):
         # one SGBM object per search range, as a plain OpenCV script keeps one: it also keeps
