@@ -84,6 +84,9 @@ def test_resume_keeps_finished_frames_and_refuses_other_settings(run, tmp_path):
     assert (out / "clouds" / "000013.ply").is_file()
     # other settings: a clear error, nothing overwritten
     assert main(["reconstruct-run", str(root), "-o", str(out), "--resume"]) == 2
+    # a damaged output manifest: a clear error too
+    (out / "reconstruction.json").write_text("{ not json")
+    assert main(args + ["--resume"]) == 2
 
 
 def test_bad_inputs_name_the_input(tmp_path, run, capsys):

@@ -16,6 +16,7 @@ fast mode two pairs overlap on two cores. The per-frame records keep ``angle_deg
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -95,10 +96,11 @@ def reconstruct_run(run_dir: str | Path, out_dir: str | Path, calib: str | Path 
     done: dict[int, dict] = {}
     out_file = out_dir / OUTPUT
     if resume and out_file.is_file():
-        import json
-
-        old = json.loads(out_file.read_text())
-        if old.get("schema") != SCHEMA or old.get("settings") != settings:
+        try:
+            old = json.loads(out_file.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise InputError(str(out_file), f"cannot resume from it: not valid JSON ({e})") from None
+        if not isinstance(old, dict) or old.get("schema") != SCHEMA or old.get("settings") != settings:
             raise InputError(str(out_file), "was written with other settings; resume needs the same ones "
                              "(or use another output folder)")
         done = {f["trigger_index"]: f for f in old.get("frames", [])
