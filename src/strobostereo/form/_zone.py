@@ -133,11 +133,13 @@ def _lp_full(d, J, kind, trust):
         delta, model, mo, mi, radii = _lp_step(d, J, kind, trust, io, ii)
         lin = d + J @ delta
         add_o = add_i = np.zeros(0, int)
+        # only points not yet in the LP: one already in it that shows as "violated" is within the
+        # LP's own feasibility tolerance, and re-adding it would loop for ever
         if kind in ("MZ", "MC"):
-            v = np.flatnonzero(lin > radii[0] + tol)
+            v = np.setdiff1d(np.flatnonzero(lin > radii[0] + tol), io, assume_unique=True)
             add_o = v[np.argsort(lin[v])[-kmax:]]
         if kind in ("MZ", "MI"):
-            v = np.flatnonzero(lin < radii[-1] - tol)
+            v = np.setdiff1d(np.flatnonzero(lin < radii[-1] - tol), ii, assume_unique=True)
             add_i = v[np.argsort(lin[v])[:kmax]]
         if add_o.size == 0 and add_i.size == 0:
             return delta, model, mo, mi
@@ -268,7 +270,7 @@ def kkt_residual(d, J, kind, tol=None) -> float:
     return float(np.linalg.norm(A @ lam))
 
 
-def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 60, what: str = "points",
+def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 200, what: str = "points",
              max_travel=None, label: str | None = None) -> ZoneSolution:
     """Minimise the zone (MZ), the outer radius (MC) or maximise the inner radius (MI).
 
@@ -282,6 +284,11 @@ def zone_fit(fun: DistJac, p0, kind: str, trust0, max_iter: int = 60, what: str 
     kind : {"MZ", "MC", "MI"}
     trust0 : (k,) array
         Initial trust-region half-widths per parameter.
+    max_iter : int
+        SLP iterations at most. Vertex optima converge in a few; a non-vertex optimum (fewer
+        contacts than parameters, e.g. the MICY of a short tilted cylinder: 3 contacts for 5
+        unknowns) is approached only linearly and took ≈ 100 in the hardest case found (the
+        stall test ends the loop earlier once the objective stops changing).
     max_travel : (k,) array, optional
         If the parameters move further than this from ``p0`` the reference is declared undefined
         (e.g. the maximum-inscribed circle of an open arc) and :class:`InputError` is raised.

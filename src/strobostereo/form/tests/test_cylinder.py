@@ -201,12 +201,47 @@ def test_minimax_cylinder_properties(n_sec, n_pt, half, k, seed):
     assert zone["MZCY"] <= min(zone.values()) + 1e-9
 
 
-@pytest.mark.xfail(strict=True, reason="known limitation: the MICY solver does not reach a certified optimum on this "
-                                       "short, strongly tilted 4-lobe cylinder (found by hypothesis); it reports "
-                                       "certified=False rather than a silent wrong number")
-def test_micy_known_uncertified_case():
+def test_constraint_generation_terminates_on_lp_tolerance_violations():
+    """A 2-section, 5-lobe case (found by a 1 500-case sweep) on which MCCY never returned: the
+    LP's constraint generation re-added points that its own 1e-10 feasibility tolerance left
+    "violated" — already in the LP — for ever. Now it stops, with all three references certified."""
+    import signal
+
+    rng = np.random.default_rng(776839938)
+    xyz, *_ = make_cylinder(n_sec=2, n_pt=21, half=5.551386039744521, d=tuple(rng.standard_normal(3)),
+                            A=float(rng.uniform(0, 0.01)), k=5)
+    xyz = xyz + float(rng.uniform(1e-5, 1e-3)) * rng.standard_normal(xyz.shape)
+
+    def hung(*_):
+        raise TimeoutError("reference_cylinder did not return within 30 s")
+
+    old = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(30)
+    try:
+        for ref in ("MZCY", "MCCY", "MICY"):
+            assert reference_cylinder(xyz, ref).certified, ref
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def test_micy_of_a_short_tilted_cylinder_is_certified():
+    """The case hypothesis found (short, strongly tilted 4-lobe cylinder): its MICY is a
+    non-vertex optimum (3 contacts for 5 unknowns) that the SLP reaches only linearly. With 60
+    iterations it stopped uncertified (KKT residual 2.5e-6); it now converges (2.5e-12) to the
+    radius a Nelder–Mead search from around the solution does not improve on."""
+    from scipy.optimize import minimize
+
+    from strobostereo.form import cylinder as C
+
     rng = np.random.default_rng(3659)
     xyz, *_ = make_cylinder(n_sec=7, n_pt=73, half=2.0, d=tuple(rng.standard_normal(3)),
                             A=float(rng.uniform(0, 0.01)), k=4)
     xyz = xyz + float(rng.uniform(1e-5, 1e-3)) * rng.standard_normal(xyz.shape)
-    assert reference_cylinder(xyz, "MICY").certified
+    ref = reference_cylinder(xyz, "MICY")
+    assert ref.certified
+    o, Q, p, a, r_ls, fun = C._ls_start(xyz, "points")
+    f = lambda x: -fun(x)[0].min()  # noqa: E731
+    best = min((minimize(f, a + np.random.default_rng(s).normal(0, 1e-4, 4), method="Nelder-Mead",
+                         options={"xatol": 1e-12, "fatol": 1e-14, "maxiter": 20000}).fun for s in range(5)))
+    assert ref.inner_radius_mm >= -best - 1e-9
