@@ -134,6 +134,19 @@ def _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, be
 
 
 @njit(cache=True, inline="always")
+def _try_plane(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, d_min, d_max, best, ba, bb, bc):
+    """Candidate plane (a, b, c) for p: kept if its disparity at p is in range and its cost beats
+    ``best``. Returns the (possibly new) best cost and plane."""
+    z = a * x + b * y + c
+    if z < d_min or z > d_max:
+        return best, ba, bb, bc
+    cc = _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, best)
+    if cc < best:
+        return cc, a, b, c
+    return best, ba, bb, bc
+
+
+@njit(cache=True, inline="always")
 def _to_other_view(a, b, c, W):
     """Plane of one view expressed in the other (mirrored) view: x_o = x − d, then x_o → W−1−x_o."""
     s = 1.0 - a
@@ -198,12 +211,8 @@ def _update_pixel(I0, I1, lut, planes, costs, other_planes, y, x, offs, key_it, 
         a, b, c = planes[ny, nx, 0], planes[ny, nx, 1], planes[ny, nx, 2]
         if a == ba and b == bb and c == bc:
             continue  # converged neighbours often share p's plane: nothing to test
-        z = a * x + b * y + c
-        if z < d_min or z > d_max:
-            continue
-        cc = _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, best)
-        if cc < best:
-            best, ba, bb, bc = cc, a, b, c
+        best, ba, bb, bc = _try_plane(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, d_min, d_max,
+                                      best, ba, bb, bc)
     # --- view propagation (PMS §2.2): other-view pixels whose plane maps onto p
     if use_view:
         xt = W - 1 - x  # p's column in the other (mirrored) view's frame
@@ -219,12 +228,8 @@ def _update_pixel(I0, I1, lut, planes, costs, other_planes, y, x, offs, key_it, 
             if int(np.floor(xu - du + 0.5)) != xt:
                 continue
             a, b, c = _to_other_view(ua, ub, uc, W)
-            z = a * x + b * y + c
-            if z < d_min or z > d_max:
-                continue
-            cc = _plane_cost(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, best)
-            if cc < best:
-                best, ba, bb, bc = cc, a, b, c
+            best, ba, bb, bc = _try_plane(I0, I1, wbuf, y, x, a, b, c, half, step, alpha, tau_c, tau_g, d_min,
+                                          d_max, best, ba, bb, bc)
     # --- plane refinement (PMS §2.2): Δz from maxdisp/2, Δn from 1, both halved until Δz < dz_min
     st = _key(seed, view, key_it, y, x)
     dz = 0.5 * (d_max - d_min) if dz_start <= 0.0 else dz_start

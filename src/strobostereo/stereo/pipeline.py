@@ -256,8 +256,7 @@ class StereoReconstructor:
         self._calls = 0
         self._last_across = 0.0
         self._last_response = 1.0
-        self._matcher = None
-        self._matcher_key = None
+        self._matcher = _MatcherCache()
         self.rect = rectification or rectify_stereo(calib)
         if tuple(self.rect.size) != tuple(calib.image_size):
             raise InputError("rectification", "new_size differs from the image size; not supported by reconstruct")
@@ -340,7 +339,7 @@ class StereoReconstructor:
         check = self.min_disparity is None or self._calls % self.check_every == 0
         self._calls += 1
         return self._reconstruct(pair, None if check else (self._last_across, self._last_response),
-                                 self._main_matcher)
+                                 self._matcher)
 
     def reconstruct_many(self, pairs, workers: int = 2):
         """Reconstruct a sequence of pairs, up to ``workers`` at a time; yields them in order.
@@ -361,13 +360,10 @@ class StereoReconstructor:
         fixed = self.min_disparity is not None
         local = threading.local()
 
-        def matcher(key, three_way):
-            m = getattr(local, "m", None)
-            if m is None or m[0] != key:
-                from strobostereo.stereo.sgbm import sgbm_matcher
-
-                local.m = m = (key, sgbm_matcher(key[0], key[1], key[2], three_way=three_way))
-            return m[1]
+        def matcher(key, three_way):  # one SGBM object per thread: compute() keeps working buffers
+            if not hasattr(local, "cache"):
+                local.cache = _MatcherCache()
+            return local.cache(key, three_way)
 
         def one(pair, own_check, fut):
             # own_check: this pair runs the row check and publishes it on fut; else it waits for fut
@@ -404,16 +400,6 @@ class StereoReconstructor:
                 yield q.popleft().result()
             if failed is not None:
                 raise failed
-
-    def _main_matcher(self, key, three_way):
-        # one SGBM object per search range, as a plain OpenCV script keeps one: it also keeps
-        # its working buffers between frames
-        if self._matcher_key != key:
-            from strobostereo.stereo.sgbm import sgbm_matcher
-
-            self._matcher = sgbm_matcher(key[0], key[1], key[2], three_way=three_way)
-            self._matcher_key = key
-        return self._matcher
 
     def _reconstruct(self, pair: FramePair, check, matcher_for, check_future=None) -> Reconstruction:
         """One pair. ``check``: None = run the row check on this pair, else its (across, response)."""
@@ -498,6 +484,23 @@ class StereoReconstructor:
         return Reconstruction(depth=depth, disparity=res, rectification=rect,
                               meta={"mode": mode, "min_disparity": res.min_disparity,
                                     "max_disparity": res.max_disparity}, _cloud_factory=make_cloud)
+
+
+class _MatcherCache:
+    """One SGBM object for the current search range, as a plain OpenCV script keeps one: it also
+    keeps its working buffers between frames. Not thread-safe: one per thread."""
+
+    def __init__(self):
+        self.key = None
+        self.matcher = None
+
+    def __call__(self, key, three_way):
+        if self.key != key:
+            from strobostereo.stereo.sgbm import sgbm_matcher
+
+            self.matcher = sgbm_matcher(key[0], key[1], key[2], three_way=three_way)
+            self.key = key
+        return self.matcher
 
 
 def _shift_rows(img: np.ndarray, k: int) -> np.ndarray:

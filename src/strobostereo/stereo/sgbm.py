@@ -10,7 +10,6 @@ rejects textureless regions where SGBM would otherwise propagate an invented dis
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numba as nb
@@ -67,11 +66,9 @@ def match_sgbm(left: np.ndarray, right: np.ndarray, min_disparity: float, max_di
     disparity_px : (H, W) float32, NaN invalid.
     confidence : (H, W) float32 in 0..1, texture-based: 1 − σ_pred/max_sigma_px (0 where invalid).
     """
-    raw, invalid_below, sssig, k = _raw_and_texture(left, right, min_disparity, max_disparity, block_size,
-                                                    texture_window, three_way, matcher)
-    disp = np.empty(raw.shape, np.float32)
-    conf = np.empty(raw.shape, np.float32)
-    _finish(raw, invalid_below, sssig, k, np.float32(max_sigma_px), disp, conf)
+    shape = np.asarray(left).shape[:2]
+    disp, conf, _, _ = match_sgbm_in_view(left, right, min_disparity, max_disparity, np.ones(shape, bool), 0.0,
+                                          block_size, max_sigma_px, texture_window, three_way, matcher)
     return disp, conf
 
 
@@ -81,17 +78,8 @@ def _raw_and_texture(left, right, min_disparity, max_disparity, block_size, text
     l8, r8 = to_uint8_pair(left, right)
     if matcher is None:
         matcher = sgbm_matcher(min_disparity, max_disparity, block_size, three_way=three_way)
-    win = texture_window or (2 * block_size + 1)
-    # the texture test needs only the left image, so it can run in a worker thread while SGBM
-    # computes (both release the GIL); off by default: SGBM_3WAY already keeps both cores busy and
-    # side-by-side runs here were no faster with it (4 of 5 slower by 0.5–6 %)
-    if OVERLAP_TEXTURE_TEST:
-        fut = _pool().submit(_texture, l8, win)
-        raw = matcher.compute(l8, r8)
-        sssig, k = fut.result()
-    else:
-        raw = matcher.compute(l8, r8)
-        sssig, k = _texture(l8, win)
+    raw = matcher.compute(l8, r8)
+    sssig, k = _texture(l8, texture_window or (2 * block_size + 1))
     return raw, matcher.getMinDisparity() * 16, sssig, k
 
 
@@ -112,17 +100,6 @@ def match_sgbm_in_view(left, right, min_disparity, max_disparity, in_view, low_c
     return disp, conf, n_low, n_view
 
 
-OVERLAP_TEXTURE_TEST = False  # True: run the texture test in a worker thread during SGBM
-_POOL: ThreadPoolExecutor | None = None
-
-
-def _pool() -> ThreadPoolExecutor:
-    global _POOL
-    if _POOL is None:
-        _POOL = ThreadPoolExecutor(1, thread_name_prefix="strobostereo-texture")
-    return _POOL
-
-
 def _texture(l8: np.ndarray, win: int) -> tuple[np.ndarray, np.float32]:
     """SSSIG of a ``win``² window from central differences (as in predicted_sigma_px) and √2·σ_n."""
     gx = cv2.Sobel(l8, cv2.CV_32F, 1, 0, ksize=1, scale=0.5, borderType=cv2.BORDER_REFLECT)
@@ -132,25 +109,11 @@ def _texture(l8: np.ndarray, win: int) -> tuple[np.ndarray, np.float32]:
 
 
 @nb.njit(cache=True, nogil=True)
-def _finish(raw, invalid_below, sssig, k, max_sigma, disp, conf):
-    """One pass: d = raw/16, NaN where SGBM rejected (raw < minDisparity·16) or where the predicted
-    σ_d = √2·σ_n/√SSSIG ≥ max_sigma (textureless); confidence = 1 − σ_d/max_sigma."""
-    h, w = raw.shape
-    for i in range(h):
-        for j in range(w):
-            s = sssig[i, j]
-            c = 1.0 - (k / np.sqrt(s)) / max_sigma if s > 0 else 0.0
-            if raw[i, j] < invalid_below or c <= 0.0:
-                disp[i, j] = np.nan
-                conf[i, j] = 0.0
-            else:
-                disp[i, j] = raw[i, j] * np.float32(0.0625)
-                conf[i, j] = min(c, 1.0)
-
-
-@nb.njit(cache=True, nogil=True)
 def _finish_in_view(raw, invalid_below, sssig, k, max_sigma, in_view, low_conf, disp, conf):
-    """:func:`_finish`, plus NaN outside ``in_view`` and the low-confidence count of the pipeline."""
+    """One pass: d = raw/16, NaN where SGBM rejected (raw < minDisparity·16), where the predicted
+    σ_d = √2·σ_n/√SSSIG ≥ max_sigma (textureless) or outside ``in_view``; confidence =
+    1 − σ_d/max_sigma (0 where invalid). Returns the in-view pixels that are invalid or below
+    ``low_conf``, and all in-view pixels."""
     h, w = raw.shape
     n_low = 0
     n_view = 0
